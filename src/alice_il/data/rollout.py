@@ -105,8 +105,22 @@ def rollout(
     k = policy.history
     act_dtype = np.int64 if space.discrete else np.float32
     done_trajs: dict[int, Trajectory] = {}
-    slots: list[dict[str, Any] | None] = [None] * n_envs
+    # Per-slot buffers (slot = env), written for all active slots at once each step; an
+    # episode's rows are copied out when it ends. Capacity grows if an episode outlasts it.
+    spec = getattr(envs[0], "spec", None)
+    cap = max(1, min(int(max_steps or 10**9), int(getattr(spec, "max_episode_steps", None) or 1000)))
+    buf_obs = np.zeros((n_envs, cap) + space.obs_shape, dtype=np.float32)
+    buf_act = np.zeros((n_envs, cap) + space.act_shape, dtype=act_dtype)
+    buf_lab = np.zeros_like(buf_act)
+    buf_rew = np.zeros((n_envs, cap), dtype=np.float64)
+    length = np.zeros(n_envs, dtype=np.int64)
+    episode = np.full(n_envs, -1, dtype=np.int64)
+    rngs: list[np.random.Generator | None] = [None] * n_envs
+    states: list[list[np.ndarray] | None] = [None] * n_envs
     next_ep = 0
+    cur_obs = np.zeros((n_envs,) + space.obs_shape, dtype=np.float32)
+    cur_t = np.zeros(n_envs, dtype=np.int64)
+    cur_prev = np.zeros((n_envs, k) + space.act_shape, dtype=act_dtype)
 
     def start_episode(j: int) -> None:
         nonlocal next_ep
@@ -127,66 +141,73 @@ def rollout(
         cur_t[j] = t0
         if k:
             cur_prev[j] = prev
-        slots[j] = {
-            "i": i,
-            "rng": np.random.default_rng([seed, i, 7]),
-            "obs": [cur_obs[j].copy()],
-            "acts": [],
-            "labels": [],
-            "rews": [],
-            "states": [get_state(env)] if record_states else None,
-        }
+        episode[j], length[j] = i, 0
+        rngs[j] = np.random.default_rng([seed, i, 7]) if noise is not None else None
+        states[j] = [get_state(env)] if record_states else None
 
-    cur_obs = np.zeros((n_envs,) + space.obs_shape, dtype=np.float32)
-    cur_t = np.zeros(n_envs, dtype=np.int64)
-    cur_prev = np.zeros((n_envs, k) + space.act_shape, dtype=act_dtype)
+    def finish(j: int, term: bool, trunc: bool) -> None:
+        n = int(length[j])
+        st = states[j]
+        done_trajs[int(episode[j])] = Trajectory(
+            obs=np.concatenate([buf_obs[j, :n], cur_obs[j][None]]),
+            acts=buf_act[j, :n].copy(),
+            labels=buf_lab[j, :n].copy(),
+            rews=buf_rew[j, :n].astype(np.float32),
+            terminated=term,
+            truncated=trunc and not term,
+            states=np.stack(st) if st is not None else None,
+        )
+        episode[j] = -1
+
     for j in range(n_envs):
         start_episode(j)
     active = np.arange(n_envs)
+    rew = np.zeros(n_envs, dtype=np.float64)
     bar = tqdm(total=n_episodes, desc=desc, disable=not progress, leave=False)
     while len(done_trajs) < n_episodes:
+        if int(length[active].max()) >= cap:  # grow every buffer along time
+            grow = [(n_envs, cap) + x.shape[2:] for x in (buf_obs, buf_act, buf_lab, buf_rew)]
+            buf_obs, buf_act, buf_lab, buf_rew = (
+                np.concatenate([x, np.zeros(g, dtype=x.dtype)], axis=1)
+                for x, g in zip((buf_obs, buf_act, buf_lab, buf_rew), grow)
+            )
+            cap *= 2
         obs = cur_obs[active]
         intended = np.asarray(policy.act(obs, cur_prev[active], cur_t[active])).astype(act_dtype)
         labels = np.asarray(labeler.label(obs)).astype(act_dtype) if labeler is not None else intended
         executed = intended
         if noise is not None:
-            executed = np.concatenate([noise.apply(intended[r : r + 1], space, slots[j]["rng"]) for r, j in enumerate(active)])  # type: ignore[index]
+            executed = np.concatenate([noise.apply(intended[r : r + 1], space, rngs[j]) for r, j in enumerate(active)])  # type: ignore[arg-type]
+        t_idx = length[active]
+        buf_obs[active, t_idx] = obs
+        buf_act[active, t_idx] = executed
+        buf_lab[active, t_idx] = labels
         env_actions = executed.tolist() if space.discrete else list(executed)
-        finished = False
+        ended: list[tuple[int, bool, bool]] = []
         for row, j in enumerate(active.tolist()):
-            b = slots[j]
-            assert b is not None
             o, r, term, trunc, _ = envs[j].step(env_actions[row])
             cur_obs[j] = o
-            b["obs"].append(cur_obs[j].copy())
-            b["acts"].append(executed[row])
-            b["labels"].append(labels[row])
-            b["rews"].append(r)
-            if b["states"] is not None:
-                b["states"].append(get_state(envs[j]))
-            cur_t[j] += 1
-            if k:
-                cur_prev[j, 1:] = cur_prev[j, :-1].copy()
-                cur_prev[j, 0] = executed[row]
-            if max_steps is not None and len(b["acts"]) >= max_steps:
-                trunc = True
+            rew[row] = r
             if term or trunc:
-                done_trajs[b["i"]] = Trajectory(
-                    obs=np.stack(b["obs"]),
-                    acts=np.stack(b["acts"]),
-                    labels=np.stack(b["labels"]),
-                    rews=np.asarray(b["rews"], dtype=np.float32),
-                    terminated=bool(term),
-                    truncated=bool(trunc and not term),
-                    states=np.stack(b["states"]) if b["states"] is not None else None,
-                )
-                bar.update(1)
-                slots[j] = None
-                finished = True
-                if next_ep < n_episodes:
-                    start_episode(j)
-        if finished:
-            active = np.array([j for j in range(n_envs) if slots[j] is not None], dtype=np.int64)
+                ended.append((j, bool(term), bool(trunc)))
+            if record_states:
+                states[j].append(get_state(envs[j]))  # type: ignore[union-attr]
+        buf_rew[active, t_idx] = rew[: len(active)]
+        length[active] += 1
+        cur_t[active] += 1
+        if k:
+            cur_prev[active, 1:] = cur_prev[active, :-1]
+            cur_prev[active, 0] = executed
+        if max_steps is not None:
+            done_now = {e[0] for e in ended}
+            ended += [(j, False, True) for j in active.tolist() if length[j] >= max_steps and j not in done_now]
+        for j, term, trunc in ended:
+            finish(j, term, trunc)
+            bar.update(1)
+            if next_ep < n_episodes:
+                start_episode(j)
+        if ended:
+            active = np.flatnonzero(episode >= 0)
     bar.close()
     return [done_trajs[i] for i in range(n_episodes)]
 

@@ -8,26 +8,34 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from alice_il.envs import Space, make
 
 Forward = Callable[[np.ndarray], np.ndarray]
 
-ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
-    "tanh": torch.tanh,
-    "relu": torch.relu,
-    "elu": F.elu,
-    "gelu": F.gelu,
-    "silu": F.silu,
-    "leaky_relu": F.leaky_relu,
-    "sigmoid": torch.sigmoid,
-    "identity": lambda x: x,
-}
 #: How the last layer's output becomes an action. ``argmax``: discrete (PPO/A2C logits, DQN Q
 #: values). ``clip``: Gaussian mean clipped to the bounds (PPO/A2C continuous). ``tanh_rescale``:
 #: tanh then affine map of [-1, 1] onto [low, high] (SAC, TD3).
 HEADS = ("argmax", "clip", "tanh_rescale")
+
+
+def _np_gelu(x: np.ndarray) -> np.ndarray:
+    from scipy.special import erf
+
+    return (0.5 * x * (1.0 + erf(x / np.sqrt(2.0)))).astype(np.float32)
+
+
+#: Activations of the exported forward pass (NumPy).
+ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "tanh": np.tanh,
+    "relu": lambda x: np.maximum(x, 0, out=x),
+    "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0))).astype(np.float32),
+    "gelu": _np_gelu,
+    "silu": lambda x: (x / (1.0 + np.exp(-x))).astype(np.float32),
+    "leaky_relu": lambda x: np.where(x > 0, x, np.float32(0.01) * x),
+    "sigmoid": lambda x: (1.0 / (1.0 + np.exp(-x))).astype(np.float32),
+    "identity": lambda x: x,
+}
 
 
 class ExpertError(ValueError):
@@ -88,7 +96,8 @@ def mlp_forward(
         raise ExpertError(f"unknown head {head!r}; known: {', '.join(HEADS)}")
     act = ACTIVATIONS[network["activation"]]
     layers = [
-        (tensors[f"layers.{i}.weight"].float(), tensors[f"layers.{i}.bias"].float()) for i in range(n_layers)
+        (tensors[f"layers.{i}.weight"].float().numpy().T.copy(), tensors[f"layers.{i}.bias"].float().numpy())
+        for i in range(n_layers)
     ]
     mean = var = None
     if obs_norm is not None:
@@ -97,25 +106,24 @@ def mlp_forward(
     high = tensors["action_high"].float().numpy() if head != "argmax" else None
 
     def forward(obs: np.ndarray) -> np.ndarray:
+        # NumPy, not torch: for the small batches of a roll-out step torch's per-op overhead
+        # dominates (≈ 4× slower here); float32 throughout, as SB3's forward.
         if obs_norm is not None:
             obs = np.clip(
                 (obs - mean) / np.sqrt(var + obs_norm["epsilon"]), -obs_norm["clip"], obs_norm["clip"]
             )
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        with torch.no_grad():
-            for i, (w, b) in enumerate(layers):
-                x = F.linear(x, w, b)
-                if i < n_layers - 1:
-                    x = act(x)
-            if head == "argmax":
-                return x.argmax(dim=1).numpy().astype(np.int64)
-            if head == "tanh_rescale":
-                x = torch.tanh(x)
-        out = x.numpy()
+        x = np.asarray(obs, dtype=np.float32)
+        for i, (w, b) in enumerate(layers):
+            x = x @ w
+            x += b
+            if i < n_layers - 1:
+                x = act(x)
+        if head == "argmax":
+            return x.argmax(axis=1).astype(np.int64)
         assert low is not None and high is not None
         if head == "tanh_rescale":
-            return low + (0.5 * (out + 1.0) * (high - low))
-        return np.clip(out, low, high)
+            return low + (0.5 * (np.tanh(x) + 1.0) * (high - low))
+        return np.clip(x, low, high)
 
     return forward
 
