@@ -1,3 +1,4 @@
+import csv
 import json
 from pathlib import Path
 
@@ -80,7 +81,7 @@ def test_bench_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
         '[[grid]]\nenv = "CartPole-v1"\nalgo = ["expert", "bc"]\n'
     )
     out = tmp_path / "out"
-    assert cli.main(["bench", str(suite), "--out", str(out), "--quiet"]) == 0
+    assert cli.main(["bench", str(suite), "--out", str(out), "--quiet", "--workers", "1"]) == 0
     report = (out / "report.md").read_text()
     assert "| CartPole-v1 | default | 4 | bc | 2 |" in report and "95% CI" in report
     assert (out / "results.csv").read_text().count("\n") == 5  # header + 2 cells × 2 seeds
@@ -91,6 +92,24 @@ def test_bench_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setitem(runner.ALGORITHMS, "bc", boom)
     assert cli.main(["bench", str(suite), "--out", str(out), "--quiet"]) == 0  # all rows come from the store
+    capsys.readouterr()
+
+
+def test_bench_workers_give_the_same_rows(tmp_path, capsys, monkeypatch):
+    """Cells in 2 worker processes write the same rows, in the same order, as one process."""
+    suite = tmp_path / "tiny.toml"
+    suite.write_text(
+        'description = "tiny"\nseeds = 2\n[defaults]\ndemos = 3\nsteps = 200\neval_episodes = 2\nheldout = 1\n'
+        '[[grid]]\nenv = "CartPole-v1"\nalgo = ["bc", "bc-h"]\n'
+    )
+    tables = []
+    for workers in ("1", "2"):
+        monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / f"data{workers}"))
+        out = tmp_path / f"out{workers}"
+        assert cli.main(["bench", str(suite), "--out", str(out), "--quiet", "--workers", workers]) == 0
+        rows = list(csv.DictReader((out / "results.csv").open()))
+        tables.append([{k: v for k, v in r.items() if "wall" not in k and not k.endswith("_s")} for r in rows])
+    assert len(tables[0]) == 4 and tables[0] == tables[1]
     capsys.readouterr()
 
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import FIRST_EXCEPTION, Future, ProcessPoolExecutor, wait
 from dataclasses import replace
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
-from alice_il.experiments.config import to_dict
+from alice_il.experiments.config import RunConfig, to_dict
 from alice_il.experiments.report import markdown, plot, write_csv
 from alice_il.experiments.runner import run_cell
 from alice_il.experiments.store import Store, row_key
@@ -25,9 +28,13 @@ def run_suite(
     overrides: dict[str, Any] | None = None,
     store: Store | None = None,
     progress: bool = True,
+    workers: int | None = None,
 ) -> Path:
     """Run (or resume) a suite and write ``report.md``, ``results.csv`` and plots into ``out``.
 
+    Cells run in ``workers`` local processes (default: ``$ALICE_IL_WORKERS`` or one per core),
+    each single-threaded; every finished row is committed to the SQLite store at once, so an
+    interrupted suite resumes where it stopped. Rows do not depend on ``workers``.
     ``scaling`` is not a grid of cells but the exact toy-MDP experiment (``experiments.scaling``).
     """
     if name == "scaling":
@@ -43,14 +50,71 @@ def run_suite(
     rows: list[dict[str, Any]] = []
     seed_list = list(range(n_seeds))
     todo = sum(1 for c in suite.cells for s in seed_list if not store.has(row_key(to_dict(replace(c, seed=s)))))
-    bar = tqdm(total=len(suite.cells), desc=f"suite {suite.name} ({todo} rows to run)", disable=not progress)
-    for cell in suite.cells:
-        bar.set_postfix_str(f"{cell.env} {cell.preset or ''} {cell.algo}")
-        rows += run_cell(cell, seed_list, store=store, suite=suite.name, progress=progress, log_root=out_dir / "logs")
-        bar.update(1)
+    n_workers = default_workers() if workers is None else max(1, int(workers))
+    pending = [c for c in suite.cells if not all(store.has(row_key(to_dict(replace(c, seed=s)))) for s in seed_list)]
+    n_workers = min(n_workers, max(1, len(pending)))
+    bar = tqdm(total=len(suite.cells), desc=f"suite {suite.name} ({todo} rows to run, {n_workers} workers)",
+               disable=not progress)
+    if n_workers == 1:
+        for cell in suite.cells:
+            bar.set_postfix_str(f"{cell.env} {cell.preset or ''} {cell.algo}")
+            rows += run_cell(cell, seed_list, store=store, suite=suite.name, progress=progress, log_root=out_dir / "logs")
+            bar.update(1)
+    else:
+        rows = _run_parallel(suite.cells, seed_list, store, suite.name, out_dir / "logs", n_workers, bar)
     bar.close()
     wall = time.perf_counter() - t0
     write_csv(rows, out_dir / "results.csv")
     plot(rows, out_dir)
     atomic_write_text(out_dir / "report.md", markdown(rows, f"Suite `{suite.name}`", suite.description, wall_s=wall))
     return out_dir
+
+
+def default_workers() -> int:
+    env = os.environ.get("ALICE_IL_WORKERS")
+    if env:
+        return max(1, int(env))
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _worker_cell(cell: RunConfig, seeds: list[int], store_path: str, suite: str, log_root: str) -> list[dict[str, Any]]:
+    store = Store(store_path)
+    try:
+        return run_cell(cell, seeds, store=store, suite=suite, progress=False, log_root=Path(log_root))
+    finally:
+        store.close()
+
+
+def _run_parallel(cells: list[RunConfig], seeds: list[int], store: Store, suite: str, log_root: Path,
+                  n_workers: int, bar: Any) -> list[dict[str, Any]]:
+    """Cells in worker processes (spawned: no forked torch/OpenMP state); rows in suite order."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    results: dict[int, list[dict[str, Any]]] = {}
+    with ProcessPoolExecutor(n_workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
+        futures: dict[Future[list[dict[str, Any]]], int] = {}
+        for i, cell in enumerate(cells):
+            if all(store.has(row_key(to_dict(replace(cell, seed=s)))) for s in seeds):
+                results[i] = run_cell(cell, seeds, store=store, suite=suite, progress=False, log_root=log_root)
+                bar.update(1)
+                continue
+            futures[pool.submit(_worker_cell, cell, seeds, str(store.path), suite, str(log_root))] = i
+        todo = set(futures)
+        while todo:
+            done, todo = wait(todo, return_when=FIRST_EXCEPTION)
+            for f in done:
+                if f.exception() is not None:
+                    for g in todo:
+                        g.cancel()
+                    raise f.exception()  # type: ignore[misc]
+                results[futures[f]] = f.result()
+                cell = cells[futures[f]]
+                bar.set_postfix_str(f"done {cell.env} {cell.preset or ''} {cell.algo}")
+                bar.update(1)
+    return [row for i in range(len(cells)) for row in results[i]]
