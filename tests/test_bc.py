@@ -69,3 +69,22 @@ def test_warm_start_is_kept_when_training_only_makes_validation_worse(pd_expert)
     assert res.best_step[0] == 0
     obs = np.random.default_rng(0).normal(size=(32, 4)).astype(np.float32)
     np.testing.assert_array_equal(res.policies[0].act(obs, np.zeros((32, 0)), None), first[0].act(obs, np.zeros((32, 0)), None))
+
+
+def test_fast_adamw_matches_torch_adamw():
+    """The fit loop's optimizer gives the same parameters as torch's fused AdamW, step for step."""
+    from alice_il.algorithms.fit import FastAdamW
+
+    torch.manual_seed(0)
+    a = [torch.randn(3, 8, 4, requires_grad=True), torch.randn(3, 8, 1, requires_grad=True)]
+    b = [p.detach().clone().requires_grad_(True) for p in a]
+    ref = torch.optim.AdamW(a, lr=1e-2, weight_decay=0.1, fused=True)
+    fast = FastAdamW(b, lr=1e-2, weight_decay=0.1)
+    x = torch.randn(3, 4, 5)
+    for _ in range(20):
+        for ps, opt in ((a, ref), (b, fast)):
+            opt.zero_grad()
+            (torch.baddbmm(ps[1], ps[0], x).tanh() ** 2).sum().backward()
+            opt.step()
+    for p, q in zip(a, b):
+        assert torch.equal(p, q)

@@ -107,7 +107,7 @@ def fit_policies(
     Yt = torch.from_numpy(np.array(Y))  # own, writable copies: inputs may be read-only views
     Wt = None if W is None else torch.from_numpy(np.array(W))
     member = torch.arange(S)[:, None]
-    opt = torch.optim.AdamW(model.parameters(), lr=fcfg.lr, weight_decay=fcfg.weight_decay, fused=True)
+    opt = FastAdamW(list(model.parameters()), lr=fcfg.lr, weight_decay=fcfg.weight_decay)
     rngs = [np.random.default_rng(int(s)) for s in seeds]
 
     val_rows = [torch.from_numpy(np.asarray(v, dtype=np.int64)) for v in val_idx]
@@ -161,7 +161,7 @@ def fit_policies(
             out = model.forward_t(torch.gather(Xn, 2, rows[:, None, :].expand(S, Xn.shape[1], rows.shape[1]))).transpose(1, 2)
             per_row = row_loss(out, Yt[rows], Wt[member, rows] if Wt is not None else None)  # (S, B)
             per_member = per_row.mean(1)
-            opt.zero_grad(set_to_none=True)
+            opt.zero_grad()
             per_member.sum().backward()
             opt.step()
             running += per_member.detach()
@@ -195,6 +195,42 @@ def fit_policies(
     for s, pol in enumerate(policies):
         pol.info.update({"seed": int(seeds[s]), "best_val": float(best_val[s]), "best_step": int(best_step[s]), "steps": fcfg.steps})
     return FitResult(policies, best_val, best_step, history)
+
+
+class FastAdamW:
+    """``torch.optim.AdamW(fused=True)`` minus its per-step Python bookkeeping.
+
+    The optimizer's ``step()`` spends ≈ 115 µs per call in Python here (a 7-seed (64,) BC step
+    is ≈ 850 µs in all); this calls the same fused kernel on the same state tensors, so the
+    updates are identical (test). The first step, and any torch without the kernel, go through
+    the optimizer itself.
+    """
+
+    def __init__(self, params: list[torch.Tensor], lr: float, weight_decay: float) -> None:
+        self.params = params
+        self.opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=True)
+        self.kernel = getattr(torch, "_fused_adamw_", None)
+        self.state: tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]] | None = None
+        self.hyper = {k: self.opt.defaults[k] for k in ("lr", "weight_decay", "eps")}
+        self.hyper["beta1"], self.hyper["beta2"] = self.opt.defaults["betas"]
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        if self.state is None or self.kernel is None:
+            self.opt.step()
+            if self.kernel is not None:
+                st = [self.opt.state[p] for p in self.params]
+                self.state = ([x["exp_avg"] for x in st], [x["exp_avg_sq"] for x in st], [x["step"] for x in st])
+            return
+        exp_avg, exp_avg_sq, steps = self.state
+        grads = [p.grad for p in self.params]
+        torch._foreach_add_(steps, 1)
+        self.kernel(self.params, grads, exp_avg, exp_avg_sq, [], steps, amsgrad=False, maximize=False,
+                    grad_scale=None, found_inf=None, **self.hyper)
 
 
 def _member_forward(model: EnsembleMLP, s: int, x: torch.Tensor) -> torch.Tensor:
