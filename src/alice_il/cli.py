@@ -73,6 +73,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field in every cell")
     b.add_argument("--workers", type=int, default=None,
                    help="local worker processes for the suite's cells (default: $ALICE_IL_WORKERS or one per core)")
+    b.add_argument("--no-batch-seeds", action="store_true",
+                   help="train each seed on its own instead of one batched model per cell (slower; for checking)")
     b.add_argument("--quiet", action="store_true")
 
     d = sub.add_parser("demos", help="collect or inspect demonstrations")
@@ -154,7 +156,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     from alice_il.experiments.bench import run_suite
 
     out = run_suite(a.suite, seeds=a.seeds, out=a.out, overrides=_kv(a.set) or None, progress=not a.quiet,
-                    workers=a.workers)
+                    workers=a.workers, batch_seeds=not a.no_batch_seeds)
     print((out / "report.md").read_text())
     print(f"wrote {out / 'report.md'}, {out / 'results.csv'} and plots in {out}", file=sys.stderr)
     return 0

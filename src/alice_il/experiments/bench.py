@@ -29,12 +29,15 @@ def run_suite(
     store: Store | None = None,
     progress: bool = True,
     workers: int | None = None,
+    batch_seeds: bool = True,
 ) -> Path:
     """Run (or resume) a suite and write ``report.md``, ``results.csv`` and plots into ``out``.
 
     Cells run in ``workers`` local processes (default: ``$ALICE_IL_WORKERS`` or one per core),
     each single-threaded; every finished row is committed to the SQLite store at once, so an
-    interrupted suite resumes where it stopped. Rows do not depend on ``workers``.
+    interrupted suite resumes where it stopped. Rows do not depend on ``workers``. A cell's seeds
+    train as one batched model unless ``batch_seeds`` is False (one run per seed: slower, for
+    checking that batching changes nothing; ``benchmarks/batched_vs_unbatched.py``).
     ``scaling`` is not a grid of cells but the exact toy-MDP experiment (``experiments.scaling``).
     """
     if name == "scaling":
@@ -49,6 +52,7 @@ def run_suite(
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     seed_list = list(range(n_seeds))
+    seed_groups = [seed_list] if batch_seeds else [[s] for s in seed_list]
     todo = sum(1 for c in suite.cells for s in seed_list if not store.has(row_key(to_dict(replace(c, seed=s)))))
     n_workers = default_workers() if workers is None else max(1, int(workers))
     pending = [c for c in suite.cells if not all(store.has(row_key(to_dict(replace(c, seed=s)))) for s in seed_list)]
@@ -58,10 +62,11 @@ def run_suite(
     if n_workers == 1:
         for cell in suite.cells:
             bar.set_postfix_str(f"{cell.env} {cell.preset or ''} {cell.algo}")
-            rows += run_cell(cell, seed_list, store=store, suite=suite.name, progress=progress, log_root=out_dir / "logs")
+            for seeds_ in seed_groups:
+                rows += run_cell(cell, seeds_, store=store, suite=suite.name, progress=progress, log_root=out_dir / "logs")
             bar.update(1)
     else:
-        rows = _run_parallel(suite.cells, seed_list, store, suite.name, out_dir / "logs", n_workers, bar)
+        rows = _run_parallel(suite.cells, seed_groups, store, suite.name, out_dir / "logs", n_workers, bar)
     bar.close()
     wall = time.perf_counter() - t0
     write_csv(rows, out_dir / "results.csv")
@@ -91,18 +96,19 @@ def _worker_cell(cell: RunConfig, seeds: list[int], store_path: str, suite: str,
         store.close()
 
 
-def _run_parallel(cells: list[RunConfig], seeds: list[int], store: Store, suite: str, log_root: Path,
+def _run_parallel(cells: list[RunConfig], seed_groups: list[list[int]], store: Store, suite: str, log_root: Path,
                   n_workers: int, bar: Any) -> list[dict[str, Any]]:
     """Cells in worker processes (spawned: no forked torch/OpenMP state); rows in suite order."""
+    jobs = [(c, seeds) for c in cells for seeds in seed_groups]
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     results: dict[int, list[dict[str, Any]]] = {}
     with ProcessPoolExecutor(n_workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
         futures: dict[Future[list[dict[str, Any]]], int] = {}
-        for i, cell in enumerate(cells):
+        for i, (cell, seeds) in enumerate(jobs):
             if all(store.has(row_key(to_dict(replace(cell, seed=s)))) for s in seeds):
                 results[i] = run_cell(cell, seeds, store=store, suite=suite, progress=False, log_root=log_root)
-                bar.update(1)
+                bar.update(1 / len(seed_groups))
                 continue
             futures[pool.submit(_worker_cell, cell, seeds, str(store.path), suite, str(log_root))] = i
         todo = set(futures)
@@ -114,7 +120,7 @@ def _run_parallel(cells: list[RunConfig], seeds: list[int], store: Store, suite:
                         g.cancel()
                     raise f.exception()  # type: ignore[misc]
                 results[futures[f]] = f.result()
-                cell = cells[futures[f]]
+                cell = jobs[futures[f]][0]
                 bar.set_postfix_str(f"done {cell.env} {cell.preset or ''} {cell.algo}")
-                bar.update(1)
-    return [row for i in range(len(cells)) for row in results[i]]
+                bar.update(1 / len(seed_groups))
+    return [row for i in range(len(jobs)) for row in results[i]]
