@@ -58,11 +58,17 @@ class Context:
 
 AlgoResult = list[tuple[Policy, dict[str, Any]]]  # per seed: policy and extra row fields
 ALGORITHMS: dict[str, Callable[[Context], AlgoResult]] = {}
+#: Per algorithm: checks ``ctx.cfg.params`` (raising ConfigError) before any data is collected.
+VALIDATORS: dict[str, Callable[[Context], Any]] = {}
 
 
-def register(name: str) -> Callable[[Callable[[Context], AlgoResult]], Callable[[Context], AlgoResult]]:
+def register(
+    name: str, validate: Callable[[Context], Any] | None = None
+) -> Callable[[Callable[[Context], AlgoResult]], Callable[[Context], AlgoResult]]:
     def deco(fn: Callable[[Context], AlgoResult]) -> Callable[[Context], AlgoResult]:
         ALGORITHMS[name] = fn
+        if validate is not None:
+            VALIDATORS[name] = validate
         return fn
 
     return deco
@@ -78,15 +84,20 @@ def _random(ctx: Context) -> AlgoResult:
     return [(RandomPolicy(ctx.space, seed=s), {"expert_queries": 0}) for s in ctx.seeds]
 
 
-def _bc(ctx: Context) -> AlgoResult:
+def _no_params(ctx: Context) -> None:
     if ctx.cfg.params:
-        raise ConfigError(f"bc takes no params, got {sorted(ctx.cfg.params)}")
+        raise ConfigError(f"{ctx.cfg.algo} takes no params, got {sorted(ctx.cfg.params)}")
+
+
+def _bc(ctx: Context) -> AlgoResult:
+    _no_params(ctx)
     res = train_bc(ctx.demo_sets, ctx.space, ctx.bc_config(), ctx.seeds, progress=ctx.progress, log_dir=ctx.log_dir)
     return [(p, {"expert_queries": 0, "best_val": float(v)}) for p, v in zip(res.policies, res.best_val)]
 
 
 ALGORITHMS["bc"] = _bc
 ALGORITHMS["bc-h"] = _bc
+VALIDATORS.update({"bc": _no_params, "bc-h": _no_params, "expert": _no_params, "random": _no_params})
 
 
 def _load_optional_algorithms() -> None:
@@ -147,6 +158,8 @@ def _run_seeds(cfg, todo, store, suite, progress, log_root, configs, keys) -> li
     expert = load_expert(cfg.expert, cfg.env)
     if expert.space.discrete != space.discrete or expert.space.n_actions != space.n_actions:
         raise ConfigError(f"expert {cfg.expert or 'zoo'} acts in {expert.space} but {cfg.env} needs {space}")
+    if cfg.algo in VALIDATORS:  # a bad param fails now, not after the demonstrations are collected
+        VALIDATORS[cfg.algo](Context(cfg, kw, space, expert, [], todo, False, None))
     noise = Noise(eps=cfg.noise) if space.discrete else Noise(sigma=cfg.noise)
     needs_demos = cfg.algo not in ("expert", "random")
     demo_sets = [

@@ -50,7 +50,20 @@ def _write_history(log_dir: Path | None, name: str, rows: list[dict[str, Any]]) 
         w.writerows(rows)
 
 
-@register("dagger")
+def _check_dagger(ctx: Context) -> None:
+    _parse(DaggerConfig, dict(ctx.cfg.params), ctx, "params")
+
+
+def _check_cov(ctx: Context) -> None:
+    params = dict(ctx.cfg.params)
+    variant = params.pop("variant", "iterative")
+    if variant not in VARIANTS:
+        raise ConfigError(f"params.variant must be one of {VARIANTS}, got {variant!r}")
+    cls = IterativeConfig if variant == "iterative" else ForwardConfig
+    _parse(cls, params, ctx, f"params (alice-cov {variant})")
+
+
+@register("dagger", validate=_check_dagger)
 def _dagger(ctx: Context) -> AlgoResult:
     cfg: DaggerConfig = _parse(DaggerConfig, dict(ctx.cfg.params), ctx, "params")
     res = train_dagger(ctx.demo_sets, ctx.cfg.env, ctx.space, ctx.expert, cfg, ctx.seeds, env_kwargs=ctx.env_kwargs,
@@ -65,12 +78,10 @@ def _dagger(ctx: Context) -> AlgoResult:
     return out
 
 
-@register("alice-cov")
+@register("alice-cov", validate=_check_cov)
 def _alice_cov(ctx: Context) -> AlgoResult:
     params = dict(ctx.cfg.params)
     variant = params.pop("variant", "iterative")
-    if variant not in VARIANTS:
-        raise ConfigError(f"params.variant must be one of {VARIANTS}, got {variant!r}")
     if ctx.demo_sets and any(tr.states is None for trajs in ctx.demo_sets for tr in trajs) and params.get("ratio_on", "state") == "state":
         raise ConfigError("alice-cov with ratio_on='state' needs demonstrations recorded with simulator states")
     if variant == "iterative":

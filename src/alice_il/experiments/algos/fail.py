@@ -51,7 +51,7 @@ def _rows(ctx: Context, res: FAILResult) -> AlgoResult:
     return out
 
 
-@register("alice-fail")
+@register("alice-fail", validate=lambda ctx: _parse(FAILConfig, ctx, "params (alice-fail)"))
 def _alice_fail(ctx: Context) -> AlgoResult:
     cfg: FAILConfig = _parse(FAILConfig, ctx, "params (alice-fail)")
     res = train_alice_fail(ctx.demo_sets, ctx.cfg.env, ctx.space, cfg, ctx.seeds, env_kwargs=ctx.env_kwargs,
@@ -59,7 +59,7 @@ def _alice_fail(ctx: Context) -> AlgoResult:
     return _rows(ctx, res)
 
 
-@register("alice-cov-fail")
+@register("alice-cov-fail", validate=lambda ctx: _parse(CovFAILConfig, ctx, "params (alice-cov-fail)"))
 def _alice_cov_fail(ctx: Context) -> AlgoResult:
     cfg: CovFAILConfig = _parse(CovFAILConfig, ctx, "params (alice-cov-fail)")
     res = train_alice_cov_fail(ctx.demo_sets, ctx.cfg.env, ctx.space, cfg, ctx.seeds, env_kwargs=ctx.env_kwargs,
