@@ -116,6 +116,7 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
             f"[{_fmt(lo)}, {_fmt(hi)}] | {_fmt(np.nanmean(ns), 3)} | {_fmt(np.nanmean(mm), 4)} ± {_fmt(np.nanstd(mm), 4)} | "
             f"[{_fmt(mlo, 4)}, {_fmt(mhi, 4)}] | {_fmt(np.nanmean(he), 4) if np.isfinite(he).any() else '—'} | {_fmt(np.nanmean(q), 0)} |"
         )
+    out += pivot(groups)
     comps = _comparisons(groups)
     if comps:
         out += ["", "## Paired comparison against BC (same seeds, same demonstrations)", "",
@@ -125,6 +126,41 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
     if wall_s is not None:
         out += ["", f"Wall time of this run: {wall_s:.1f} s."]
     return "\n".join(out) + "\n"
+
+
+def pivot(groups: dict[tuple[str, str, int, str], list[dict[str, Any]]]) -> list[str]:
+    """Settings × algorithms at the most common number of demonstrations: normalised score and
+    mismatch, mean [95% CI]; the regime comes from the preset. Empty for a single setting."""
+    from alice_il.experiments.presets import PRESETS
+
+    if not groups:
+        return []
+    counts: dict[int, int] = defaultdict(int)
+    for k in groups:
+        counts[k[2]] += 1
+    demos = max(counts, key=lambda d: counts[d])
+    keys = {k for k in groups if k[2] == demos}
+    settings = sorted({(k[0], k[1]) for k in keys})
+    algos = sorted({k[3] for k in keys}, key=_algo_order)
+    if len(settings) < 2 or len(algos) < 2:
+        return []
+    lines = ["", f"## Regimes at a glance ({demos} demonstrations)", "",
+             "Normalised score (random = 0, expert = 1) and on-policy mismatch, mean [95% CI] over seeds.", "",
+             "| env | setting | regime | " + " | ".join(algos) + " |", "|---|---|---|" + "---|" * len(algos)]
+    for env, sett in settings:
+        regime = PRESETS.get(sett, {}).get("regime", "—")
+        cells = []
+        for a in algos:
+            rs = groups.get((env, sett, demos, a))
+            if not rs:
+                cells.append("—")
+                continue
+            ns, mm = _vals(rs, "normalized_score"), _vals(rs, "mismatch")
+            (lo, hi), (mlo, mhi) = bootstrap_ci(ns), bootstrap_ci(mm)
+            cells.append(f"{_fmt(np.nanmean(ns), 2)} [{_fmt(lo, 2)}, {_fmt(hi, 2)}]<br>mm {_fmt(np.nanmean(mm), 3)} "
+                         f"[{_fmt(mlo, 3)}, {_fmt(mhi, 3)}]")
+        lines.append(f"| {env} | {sett} | {regime} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _algo_order(a: str) -> tuple[int, str]:
