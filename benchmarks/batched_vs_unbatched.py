@@ -21,6 +21,7 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import json
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -71,12 +72,13 @@ def main() -> None:
                 "paired_diff_ci": [round(lo, 2), round(hi, 2)],
             }
     res = {"steps": a.steps, "seeds": a.seeds, "batched_wall_s": round(wall_b, 1), "unbatched_wall_s": round(wall_u, 1),
-           "unbatched_over_batched": round(wall_u / wall_b, 2), "cells": cells}
+           "unbatched_over_batched": round(wall_u / wall_b, 2), "cells": cells,
+           "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
     if a.json:
         print(json.dumps(res))
         return
     print(f"easy-classic, {a.seeds} seeds, {a.steps} steps: batched {wall_b:.0f} s, unbatched {wall_u:.0f} s "
-          f"({wall_u / wall_b:.2f}x)")
+          f"({wall_u / wall_b:.2f}x); peak RSS {res['peak_rss_mb']} MB")
     for k, v in cells.items():
         print(f"  {k:22s} batched {v['batched']:>16s}  unbatched {v['unbatched']:>16s}  "
               f"max |seed diff| {v['max_abs_seed_diff']:6.2f}  paired diff 95% CI {v['paired_diff_ci']}")

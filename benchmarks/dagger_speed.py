@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import time
 
 import numpy as np
@@ -71,7 +72,8 @@ def main() -> None:
             "dagger_vs_plain": round(dagger_sps / plain_sps, 3),
         })
     out = {"seeds": a.seeds, "rounds": rounds, "total_s": round(total, 2),
-           "expert_queries": [int(q) for q in res.expert_queries]}
+           "expert_queries": [int(q) for q in res.expert_queries],
+           "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
     if a.json:
         print(json.dumps(out))
         return
@@ -81,7 +83,7 @@ def main() -> None:
         print(f"{r['round']:5d}  {r['beta']:.3f}  {r['env_steps']:9d}  {r['rollout_label_s']:12.2f}  {r['retrain_s']:9.2f}  "
               f"{r['round_s']:7.2f}  {r['dagger_env_steps_per_s']:14.0f}  {r['plain_rollout_env_steps_per_s']:13.0f}  {r['dagger_vs_plain']:5.2f}")
     print(f"total {total:.1f} s (incl. the BC start); expert queries per seed: {out['expert_queries']}")
-    print(f"mean DAgger/plain steps/s: {np.mean([r['dagger_vs_plain'] for r in rounds]):.2f}")
+    print(f"mean DAgger/plain steps/s: {np.mean([r['dagger_vs_plain'] for r in rounds]):.2f}; peak RSS {out['peak_rss_mb']} MB")
 
 
 if __name__ == "__main__":
