@@ -31,10 +31,67 @@ PRESETS: dict[str, dict[str, Any]] = {
         "regime": "hard",
         "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.0, "hidden": [64]},
         "description": "Cart velocity hidden (misspecified) and a noiseless demonstrator: nothing covers the states "
-        "the learner drifts into (unbounded density ratio).",
-        "calibration": "diagnose (3 BC seeds, 25 demos, 10k steps, 20 episodes): BC 256 (score 0.49), held-out error "
-        "0.074 vs on-policy mismatch 0.342, coverage 0.52, ratio q99 ~6e10; goldilocks preset on the same protocol: "
-        "BC 355 (0.70), coverage 0.93, ratio q99 ~5e2; easy: BC 500, coverage 0.996, ratio q99 1.4.",
+        "the learner drifts into (unbounded density ratio). DAgger needs more than its default 5 rounds here.",
+        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert 500, BC 262 ± 76, DAgger 311 ± 66 with the "
+        "default 5 rounds (better than BC on 3 of 5 seeds: no recovery), DAgger 416 ± 31 with rounds = 10 (34k queries; "
+        "better on 5 of 5); diagnose (5 seeds): BC 290 (score 0.56), held-out error 0.073 vs on-policy mismatch 0.325, "
+        "coverage 0.57, ratio q99 3e6 (3 seeds: coverage 0.52, q99 ~6e10). Goldilocks preset, 3-seed diagnose: coverage 0.93, "
+        "ratio q99 ~5e2; easy: coverage 0.996, ratio q99 1.4.",
+    },
+    "acrobot/easy": {
+        "regime": "easy",
+        "knobs": {"env": "Acrobot-v1", "hide": [], "noise": 0.0, "hidden": [64]},
+        "description": "Full observation, noiseless demonstrator: realizable; BC matches the expert.",
+        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert -90.6, BC -84.5 ± 5.3 (mismatch 0.013); "
+        "diagnose (5 seeds): EASY, score 0.99, held-out error 0.005, coverage 0.93, ratio q99 5.0.",
+    },
+    "acrobot/goldilocks": {
+        "regime": "goldilocks",
+        "knobs": {"env": "Acrobot-v1", "hide": [4, 5], "history": 1, "noise": 0.0, "hidden": [64]},
+        "description": "Both joint velocities hidden from the learner (misspecified), which reads its previous action "
+        "(history = 1, so BC here is BC+H): it latches onto the previous torque; the demonstrations still cover the "
+        "states it reaches (bounded ratio).",
+        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert -90.6, BC(+H) -252 ± 79 (mismatch 0.49), "
+        "DAgger(+H) -98 ± 10 (5.3k queries; better on 5 of 5 seeds); diagnose (5 seeds): GOLDILOCKS, held-out error "
+        "0.109 vs on-policy mismatch 0.615, coverage 0.99, ratio q99 2.4.",
+    },
+    "mountaincar/easy": {
+        "regime": "easy",
+        "knobs": {"env": "MountainCar-v0", "hide": [], "noise": 0.0, "hidden": [64]},
+        "description": "Full observation, noiseless demonstrator: realizable; BC matches the expert.",
+        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert -105.2, BC -108.7 ± 0.2 (mismatch 0.050); "
+        "diagnose (5 seeds): EASY, score 0.97, held-out error 0.015, coverage 0.72, ratio q99 1.06.",
+    },
+    "mountaincar/goldilocks": {
+        "regime": "goldilocks",
+        "knobs": {"env": "MountainCar-v0", "hide": [0], "noise": 0.3, "hidden": [64]},
+        "description": "Car position hidden from the learner (misspecified: it sees only the velocity), demonstrator "
+        "with ε = 0.3 random actions (coverage of the learner's states: bounded ratio).",
+        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert -105.2, BC -154.8 ± 10.0 (mismatch 0.49), "
+        "DAgger -126.4 ± 2.6 (6.2k queries; better on 5 of 5 seeds, closes 57% of the gap; 10 rounds did not help: "
+        "-157 on 3 seeds); diagnose (5 seeds): GOLDILOCKS, held-out error 0.196 vs mismatch 0.486, coverage 0.97, "
+        "ratio q99 1.8.",
+    },
+    "yellow-light/easy": {
+        "regime": "easy",
+        "knobs": {"env": "alice_il/YellowLight-v0", "expert": "alice_il.envs.yellow_light:expert", "hide": [], "noise": 0.0,
+                  "hidden": [64]},
+        "description": "Full observation (speed, crosswalk and pedal visible), noiseless demonstrator: BC matches the "
+        "scripted expert.",
+        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert 37.3, BC 39.5 ± 4.3 (mismatch 0.0005); "
+        "diagnose (5 seeds): EASY, score 0.95 (BC and expert are evaluated on different episodes there), held-out "
+        "error 0.000, coverage 0.94, ratio q99 2.8.",
+    },
+    "yellow-light/goldilocks": {
+        "regime": "goldilocks",
+        "knobs": {"env": "alice_il/YellowLight-v0", "expert": "alice_il.envs.yellow_light:expert", "hide": [5, 6],
+                  "noise": 0.3, "hidden": [64]},
+        "description": "The light's timer and the crosswalk hidden from the learner (misspecified: it cannot tell how "
+        "long the light has shown its colour nor whether pedestrians are crossing), demonstrator with ε = 0.3 random "
+        "actions (coverage: bounded ratio).",
+        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert 37.3, BC 15.5 ± 10.6 (mismatch 0.25), "
+        "DAgger 37.8 ± 6.1 (3k queries; better on 5 of 5 seeds); diagnose (5 seeds): GOLDILOCKS, held-out error "
+        "0.012 vs mismatch 0.329, coverage 0.92, ratio q99 58.",
     },
     "yellow-light/latching": {
         "regime": "goldilocks",
