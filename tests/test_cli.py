@@ -134,3 +134,11 @@ def test_bad_params_fail_before_any_data_is_collected(algo, monkeypatch):
     cfg = RunConfig(env="CartPole-v1", algo=algo, params={"roundz": 3}, steps=10, eval_episodes=1)
     with pytest.raises(ConfigError, match="roundz|takes no params"):
         runner.run_cell(cfg, [0], progress=False)
+
+
+def test_diagnose_uses_the_presets_own_expert(capsys):
+    """yellow-light presets name a scripted expert; diagnose must use it (no shipped zoo expert exists)."""
+    args = ["diagnose", "--preset", "yellow-light/easy", "--n", "4", "--steps", "50", "--seeds", "1", "--episodes", "2", "--json"]
+    assert cli.main(args) == 0
+    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert d["regime"] in ("easy", "goldilocks", "hard")

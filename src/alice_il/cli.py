@@ -205,16 +205,20 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
     env_id = knobs.get("env") or meta.get("env_id")
     if not env_id:
         raise ConfigError("give --env (or --preset, or a demonstration file that records its env)")
-    space = space_of(make(env_id))
-    expert = load_expert(a.expert, env_id)
+    env_kwargs = dict(knobs.get("env_kwargs") or {})
+    if knobs.get("max_steps") is not None:
+        env_kwargs["max_episode_steps"] = int(knobs["max_steps"])
+    space = space_of(make(env_id, **env_kwargs))
+    expert = load_expert(a.expert or knobs.get("expert"), env_id)  # a preset may name its expert
     if trajs is None:
         if not a.preset:
             raise ConfigError("give --demos FILE or --preset NAME")
         noise = float(knobs.get("noise", 0.0))
-        trajs = collect_demos(env_id, expert, a.n, seed=4_000_000, noise=Noise(eps=noise) if space.discrete else Noise(sigma=noise))
+        trajs = collect_demos(env_id, expert, a.n, seed=4_000_000, env_kwargs=env_kwargs,
+                              noise=Noise(eps=noise) if space.discrete else Noise(sigma=noise))
     pcfg = PolicyConfig(hidden=tuple(knobs.get("hidden", (64,))), hide=tuple(knobs.get("hide", ())), history=int(knobs.get("history", 0)))
     d = diagnose(env_id, trajs, space, expert, BCConfig(policy=pcfg, fit=FitConfig(steps=a.steps)), seeds=a.seeds,
-                 episodes=a.episodes, progress=not a.json)
+                 episodes=a.episodes, env_kwargs=env_kwargs, progress=not a.json)
     if a.json:
         print(json.dumps(asdict(d)))
     else:
