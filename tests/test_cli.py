@@ -92,6 +92,12 @@ def test_bench_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setitem(runner.ALGORITHMS, "bc", boom)
     assert cli.main(["bench", str(suite), "--out", str(out), "--quiet"]) == 0  # all rows come from the store
+    monkeypatch.setitem(runner.ALGORITHMS, "bc-h", boom)
+    suite.write_text(suite.read_text().replace('["expert", "bc"]', '["expert", "bc", "bc-h"]'))
+    assert cli.main(["bench", str(suite), "--out", str(out), "--quiet", "--report-only"]) == 0  # runs nothing
+    report = (out / "report.md").read_text()
+    assert "Partial report" in report and "CartPole-v1 bc-h demos=4: 0/2 seeds" in report
+    assert "| CartPole-v1 | default | 4 | bc | 2 |" in report
     capsys.readouterr()
 
 

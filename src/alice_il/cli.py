@@ -75,6 +75,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="local worker processes for the suite's cells (default: $ALICE_IL_WORKERS or one per core)")
     b.add_argument("--no-batch-seeds", action="store_true",
                    help="train each seed on its own instead of one batched model per cell (slower; for checking)")
+    b.add_argument("--report-only", action="store_true",
+                   help="write the report from the rows already stored; run nothing (lists the missing cells)")
     b.add_argument("--quiet", action="store_true")
 
     d = sub.add_parser("demos", help="collect or inspect demonstrations")
@@ -156,7 +158,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     from alice_il.experiments.bench import run_suite
 
     out = run_suite(a.suite, seeds=a.seeds, out=a.out, overrides=_kv(a.set) or None, progress=not a.quiet,
-                    workers=a.workers, batch_seeds=not a.no_batch_seeds)
+                    workers=a.workers, batch_seeds=not a.no_batch_seeds, report_only=a.report_only)
     print((out / "report.md").read_text())
     print(f"wrote {out / 'report.md'}, {out / 'results.csv'} and plots in {out}", file=sys.stderr)
     return 0

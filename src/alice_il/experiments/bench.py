@@ -30,6 +30,7 @@ def run_suite(
     progress: bool = True,
     workers: int | None = None,
     batch_seeds: bool = True,
+    report_only: bool = False,
 ) -> Path:
     """Run (or resume) a suite and write ``report.md``, ``results.csv`` and plots into ``out``.
 
@@ -38,6 +39,8 @@ def run_suite(
     interrupted suite resumes where it stopped. Rows do not depend on ``workers``. A cell's seeds
     train as one batched model unless ``batch_seeds`` is False (one run per seed: slower, for
     checking that batching changes nothing; ``benchmarks/batched_vs_unbatched.py``).
+    ``report_only`` writes the report from the rows already stored and runs nothing; the report
+    then lists the cells still missing.
     ``scaling`` is not a grid of cells but the exact toy-MDP experiment (``experiments.scaling``).
     """
     if name == "scaling":
@@ -57,6 +60,8 @@ def run_suite(
     n_workers = default_workers() if workers is None else max(1, int(workers))
     pending = [c for c in suite.cells if not all(store.has(row_key(to_dict(replace(c, seed=s)))) for s in seed_list)]
     n_workers = min(n_workers, max(1, len(pending)))
+    if report_only:
+        return _report_from_store(suite, seed_list, store, out_dir)
     bar = tqdm(total=len(suite.cells), desc=f"suite {suite.name} ({todo} rows to run, {n_workers} workers)",
                disable=not progress)
     if n_workers == 1:
@@ -72,6 +77,24 @@ def run_suite(
     write_csv(rows, out_dir / "results.csv")
     plot(rows, out_dir)
     atomic_write_text(out_dir / "report.md", markdown(rows, f"Suite `{suite.name}`", suite.description, wall_s=wall))
+    return out_dir
+
+
+def _report_from_store(suite: Any, seed_list: list[int], store: Store, out_dir: Path) -> Path:
+    rows, missing = [], []
+    for cell in suite.cells:
+        got = [store.get(row_key(to_dict(replace(cell, seed=s)))) for s in seed_list]
+        rows += [r for r in got if r]
+        if not all(got):
+            label = " ".join(str(x) for x in (cell.env, cell.preset, cell.algo, cell.params, f"demos={cell.demos}") if x)
+            missing.append(f"- {label}: {sum(1 for r in got if r)}/{len(seed_list)} seeds")
+    write_csv(rows, out_dir / "results.csv")
+    if rows:
+        plot(rows, out_dir)
+    desc = suite.description
+    if missing:
+        desc += "\n\n**Partial report** (written with `--report-only`): cells not yet run or incomplete:\n\n" + "\n".join(missing)
+    atomic_write_text(out_dir / "report.md", markdown(rows, f"Suite `{suite.name}`", desc))
     return out_dir
 
 
