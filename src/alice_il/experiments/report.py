@@ -240,6 +240,9 @@ def plot(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
                 if pts:
                     ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=a)
             ax.set_xscale("log")
+            ticks = sorted({k[2] for k in groups if k[0] == env and k[1] == sett})
+            ax.set_xticks(ticks, [str(t) for t in ticks])
+            ax.minorticks_off()
             ax.set_xlabel("demonstrations")
             ax.set_ylabel("on-policy mismatch")
             ax.set_title(f"{env}\n{sett}", fontsize=9)
