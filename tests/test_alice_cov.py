@@ -218,3 +218,13 @@ def test_forward_matches_bc_on_the_easy_setting():
     r = evaluate(res.policies[0], "CartPole-v1", n_episodes=20, seed=7, space=SPACE).return_mean
     assert res.info[0]["expert_queries"] == 0
     assert r >= 0.95 * r_bc, (r, r_bc)
+
+
+def test_forward_keeps_its_policy_past_the_end_of_every_demonstration(pd_expert):
+    """Acrobot-style: the expert's episodes end early (goal reached) while the learner's go on;
+    steps with no expert sample keep the previous policy instead of failing to fit a ratio."""
+    seeds = [0]
+    short = [rollout("CartPole-v1", pd_expert, 5, seed=100, env_kwargs={"max_episode_steps": 12}, record_states=True)]
+    cfg = ForwardConfig(episodes=4, window=2, block=10, steps_per_t=20, eval_every=10, horizon=T, bc=SMALL)
+    res = train_alice_cov_forward(short, "CartPole-v1", SPACE, cfg, seeds, env_kwargs=KW, progress=False)
+    assert res.policies[0].horizon == T and res.info[0]["expert_queries"] == 0

@@ -184,7 +184,9 @@ def train_alice_cov_forward(
             # one ratio per block, with the time step as a feature: r̂(s, t) ≈ d_π̂^t(s) / d_π*^t(s)
             span = float(t_end - (t0 - w))
             lsel = (lt >= t0 - w) & (lt < t_end)
-            enough = lsel.sum() >= cfg.min_learner
+            # past the end of every demonstration (e.g. the expert reached the goal sooner than the
+            # learner) there is nothing to reweigh: those steps keep the previous policy below
+            enough = lsel.sum() >= cfg.min_learner and len(mine) >= 2
             r_all = None
             if enough:
                 lxt = np.concatenate([lx[lsel], ((lt[lsel] - t0) / span)[:, None]], axis=1)
