@@ -60,3 +60,20 @@ def test_bc_learns_halfcheetah_from_a_few_demos() -> None:
     ev = evaluate(res.policies[0], env_id, n_episodes=2, seed=4242, space=space)
     # random actions score about -300; the expert about 5,000
     assert ev.return_mean > 0.5 * expert.card["return_mean"], (ev.return_mean, time.perf_counter() - t)
+
+
+def test_recipe_action_noise_becomes_sb3_normal_noise() -> None:
+    """RL-Zoo's ``noise_type``/``noise_std`` (used by the TD3 MuJoCo recipes) reach SB3."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from alice_il.experts import ExpertError, _sb3
+    from alice_il.experts.recipes import resolve_recipe
+
+    hp = {"buffer_size": 100, "noise_type": "normal", "noise_std": 0.3}
+    rec = resolve_recipe("Pendulum-v1", {"algo": "td3", "hyperparams": hp})
+    noise = _sb3.new_model("Pendulum-v1", rec, 0).action_noise
+    assert isinstance(noise, NormalActionNoise) and np.allclose(noise._sigma, [0.3])
+    for bad in ({"noise_type": "ornstein-uhlenbeck"}, {"noise_std": 0.1}):
+        with pytest.raises(ExpertError, match="noise"):
+            _sb3.new_model("Pendulum-v1", resolve_recipe("Pendulum-v1", {"algo": "td3", "hyperparams": bad}), 0)

@@ -18,6 +18,7 @@ from stable_baselines3 import A2C, DQN, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
@@ -214,6 +215,10 @@ def load_vecnormalize(path: Path) -> VecNormalize:
 # Training
 
 
+#: A checkpoint is written every fifth of the run, but at least every this many env steps.
+CHECKPOINT_MAX_STEPS = 50_000
+
+
 class Linear:
     """RL-Zoo's ``lin_X``: X * progress_remaining (a class, so checkpoints pickle it by name)."""
 
@@ -224,9 +229,30 @@ class Linear:
         return progress_remaining * self.start
 
 
+NOISE_KEYS = ("noise_type", "noise_std")
+
+
+def _action_noise(recipe: dict[str, Any], action_space: gym.Space) -> ActionNoise | None:
+    """RL-Zoo's ``noise_type: normal`` / ``noise_std: X`` (off-policy exploration noise), or None."""
+    hp = recipe["hyperparams"]
+    kind = hp.get("noise_type")
+    if kind is None:
+        if "noise_std" in hp:
+            raise ExpertError("recipe has noise_std but no noise_type; add noise_type: 'normal'")
+        return None
+    if kind != "normal":
+        raise ExpertError(f"unknown noise_type {kind!r}; only 'normal' is supported")
+    if not isinstance(action_space, gym.spaces.Box):
+        raise ExpertError("action noise needs a continuous (Box) action space")
+    n = int(np.prod(action_space.shape))
+    return NormalActionNoise(mean=np.zeros(n), sigma=float(hp.get("noise_std", 0.1)) * np.ones(n))
+
+
 def _hyperparams(recipe: dict[str, Any]) -> dict[str, Any]:
     hp: dict[str, Any] = {}
     for k, v in recipe["hyperparams"].items():
+        if k in NOISE_KEYS:
+            continue  # built by _action_noise (it needs the action space)
         hp[k] = Linear(float(v[4:])) if isinstance(v, str) and v.startswith("lin_") else v
     pk = dict(recipe["policy_kwargs"])
     if "activation_fn" in pk:
@@ -250,8 +276,12 @@ def new_model(env_id: str, recipe: dict[str, Any], seed: int) -> BaseAlgorithm:
     if recipe["normalize"]:
         venv = VecNormalize(venv, gamma=recipe["hyperparams"].get("gamma", 0.99))
     cls = ALGOS[recipe["algo"]]
+    hp = _hyperparams(recipe)
+    noise = _action_noise(recipe, venv.action_space)
+    if noise is not None:
+        hp["action_noise"] = noise
     try:
-        return cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **_hyperparams(recipe))
+        return cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hp)
     except TypeError as e:
         raise ExpertError(f"bad hyperparameters for {recipe['algo']}: {e}") from e
 
@@ -312,7 +342,17 @@ class _ProgressAndCheckpoint(BaseCallback):
         if self.num_timesteps - self.last >= self.every:
             save_checkpoint(self.model, self.ckpt, self.wall_s())
             self.last = self.num_timesteps
+            self.bar.write(self._status())
         return True
+
+    def _status(self) -> str:
+        """One log line per checkpoint: steps, wall time, recent training-episode returns."""
+        eps = [float(e["r"]) for e in (self.model.ep_info_buffer or [])]
+        recent = f"{np.mean(eps):.1f} over the last {len(eps)} episodes" if eps else "n/a"
+        return (
+            f"checkpoint at {self.num_timesteps} steps, {self.wall_s():.0f} s; "
+            f"training return {recent} (with exploration)"
+        )
 
     def _on_training_end(self) -> None:
         self.bar.close()
@@ -322,7 +362,8 @@ def learn(
     model: BaseAlgorithm, total: int, ckpt: Path, wall_before: float, progress: bool, desc: str
 ) -> float:
     """Train ``model`` up to ``total`` env steps, checkpointing; return the total wall time."""
-    cb = _ProgressAndCheckpoint(ckpt, max(total // 5, 5_000), wall_before, progress, desc)
+    every = max(min(total // 5, CHECKPOINT_MAX_STEPS), 5_000)
+    cb = _ProgressAndCheckpoint(ckpt, every, wall_before, progress, desc)
     remaining = total - model.num_timesteps
     try:
         if remaining > 0:

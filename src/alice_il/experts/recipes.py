@@ -10,7 +10,8 @@ expert's card. Keys:
   ``normalize: true``); the exported expert carries the observation statistics.
 * ``seed``: the seed the shipped expert was trained with.
 * ``hyperparams``: keyword arguments of the SB3 class. ``"lin_X"`` strings are linear schedules
-  from ``X`` to 0, as in RL-Zoo.
+  from ``X`` to 0, as in RL-Zoo. As in RL-Zoo, ``noise_type: "normal"`` with ``noise_std: X``
+  gives an off-policy algorithm Gaussian exploration noise (``NormalActionNoise``, sigma X).
 * ``policy_kwargs``: ``net_arch`` and ``activation_fn`` (by name: ``"tanh"``, ``"relu"``, ...).
 * ``source``: where the numbers come from (documentation only, but part of the hash).
 """
@@ -139,6 +140,31 @@ RECIPES: dict[str, dict[str, Any]] = {
         },
         "policy_kwargs": {},
         "source": "rl-baselines3-zoo hyperparams/ppo.yml Reacher-v2 (tuned), n_timesteps 1e6 -> 3e5",
+    },
+    "Hopper-v5": {
+        "algo": "td3",
+        # RL-Zoo trains for 1e6 steps; the 5.5e5 checkpoint already scores ~3,500 on every episode
+        "n_timesteps": 550_000,
+        "n_envs": 1,
+        "normalize": False,
+        "seed": 0,
+        "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
+        # [128, 128] instead of SB3's [400, 300]: 124 vs 55 env steps/s here (see docs/experts.md)
+        "policy_kwargs": {"net_arch": [128, 128]},
+        "source": "rl-baselines3-zoo hyperparams/td3.yml Hopper-v3 (mujoco defaults), "
+        "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 5.5e5",
+    },
+    "Walker2d-v5": {
+        "algo": "td3",
+        # RL-Zoo trains for 1e6 steps; the 3e5 checkpoint already clears the 3,500 target
+        "n_timesteps": 300_000,
+        "n_envs": 1,
+        "normalize": False,
+        "seed": 0,
+        "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
+        "policy_kwargs": {"net_arch": [128, 128]},
+        "source": "rl-baselines3-zoo hyperparams/td3.yml Walker2d-v3 (mujoco defaults), "
+        "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 3e5",
     },
 }
 
