@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -55,7 +56,7 @@ def algo_label(row: dict[str, Any]) -> str:
     (BC+H is "bc-h" already), so that e.g. DAgger with and without history stay apart."""
     name = str(row["algo"])
     h = int(row.get("history") or 0)
-    if h and name != "bc-h":
+    if h and name not in ("bc-h", "expert", "random"):  # the expert and random ignore history
         name += "+H" if h == 1 else f"+H{h}"
     p = row.get("params") or {}
     if not p:
@@ -172,8 +173,10 @@ def _algo_order(a: str) -> tuple[int, str]:
 def _comparisons(groups: dict[tuple[str, str, int, str], list[dict[str, Any]]]) -> list[str]:
     lines = []
     for (env, sett, demos, algo), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2], _algo_order(kv[0][3]))):
-        base = groups.get((env, sett, demos, "bc"))
-        if base is None or algo in ("bc", "expert", "random"):
+        # the BC baseline of a setting: plain BC, or BC+H where the preset gives every learner history
+        base_label = next((k[3] for k in groups if k[:3] == (env, sett, demos) and re.fullmatch(r"bc(\+H\d*)?", k[3])), None)
+        base = groups.get((env, sett, demos, base_label)) if base_label else None
+        if base is None or algo in (base_label, "expert", "random"):
             continue
         c = paired_vs(rs, base)
         m = paired_vs(rs, base, "mismatch")
