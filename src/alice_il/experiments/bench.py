@@ -56,10 +56,10 @@ def run_suite(
     rows: list[dict[str, Any]] = []
     seed_list = list(range(n_seeds))
     seed_groups = [seed_list] if batch_seeds else [[s] for s in seed_list]
-    todo = sum(1 for c in suite.cells for s in seed_list if not store.has(row_key(to_dict(replace(c, seed=s)))))
+    missing = [sum(not _stored(store, c, s) for s in seed_list) for c in suite.cells]  # rows to run per cell
+    todo = sum(missing)
     n_workers = default_workers() if workers is None else max(1, int(workers))
-    pending = [c for c in suite.cells if not all(store.has(row_key(to_dict(replace(c, seed=s)))) for s in seed_list)]
-    n_workers = min(n_workers, max(1, len(pending)))
+    n_workers = min(n_workers, max(1, sum(m > 0 for m in missing)))
     if report_only:
         return _report_from_store(suite, seed_list, store, out_dir)
     bar = tqdm(total=len(suite.cells), desc=f"suite {suite.name} ({todo} rows to run, {n_workers} workers)",
@@ -98,6 +98,10 @@ def _report_from_store(suite: Any, seed_list: list[int], store: Store, out_dir: 
     return out_dir
 
 
+def _stored(store: Store, cell: RunConfig, seed: int) -> bool:
+    return store.has(row_key(to_dict(replace(cell, seed=seed))))
+
+
 def default_workers() -> int:
     env = os.environ.get("ALICE_IL_WORKERS")
     if env:
@@ -129,7 +133,7 @@ def _run_parallel(cells: list[RunConfig], seed_groups: list[list[int]], store: S
     with ProcessPoolExecutor(n_workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
         futures: dict[Future[list[dict[str, Any]]], int] = {}
         for i, (cell, seeds) in enumerate(jobs):
-            if all(store.has(row_key(to_dict(replace(cell, seed=s)))) for s in seeds):
+            if all(_stored(store, cell, s) for s in seeds):
                 results[i] = run_cell(cell, seeds, store=store, suite=suite, progress=False, log_root=log_root)
                 bar.update(1 / len(seed_groups))
                 continue
