@@ -154,6 +154,18 @@ RECIPES: dict[str, dict[str, Any]] = {
         "source": "rl-baselines3-zoo hyperparams/td3.yml Hopper-v3 (mujoco defaults), "
         "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 5.5e5",
     },
+    "Ant-v5": {
+        "algo": "td3",
+        # RL-Zoo trains for 1e6 steps; budget cut to fit about an hour of one core here
+        "n_timesteps": 400_000,
+        "n_envs": 1,
+        "normalize": False,
+        "seed": 0,
+        "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
+        "policy_kwargs": {"net_arch": [128, 128]},
+        "source": "rl-baselines3-zoo hyperparams/td3.yml Ant-v3 (mujoco defaults), "
+        "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 4e5",
+    },
     "Walker2d-v5": {
         "algo": "td3",
         # RL-Zoo trains for 1e6 steps; the 3e5 checkpoint already clears the 3,500 target
