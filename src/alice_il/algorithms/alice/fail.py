@@ -561,6 +561,20 @@ def _start(demo_sets: Sequence[list[Trajectory]], space: Space, cfg: FAILConfig,
     return list(init), pcfg
 
 
+def _expert_side(
+    demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FAILConfig, seeds: Sequence[int],
+    env_kwargs: dict[str, Any] | None,
+) -> tuple[int, list[tuple[np.ndarray, np.ndarray]], FeatureMap, OneStep]:
+    """What every FAIL variant computes first: the horizon, the expert's next-state kernel inputs
+    (with their time steps), the per-seed feature map fitted on them, and the one-step simulator."""
+    horizon = max(len(tr) for trajs in demo_sets for tr in trajs)
+    ez = [_expert_next(trajs, cfg.kernel_input) for trajs in demo_sets]
+    fmap = make_feature_map([z for z, _ in ez], seeds, kind=cfg.features, n_features=cfg.n_features,
+                            bandwidth=cfg.bandwidth, standardize=cfg.standardize)
+    sim = OneStep(env_id, dict(env_kwargs or {}), cache=space.discrete)
+    return horizon, ez, fmap, sim
+
+
 def _ensemble(policies: Sequence[LearnerPolicy]) -> EnsembleMLP:
     p0 = policies[0]
     return EnsembleMLP.from_members([p.model.member_state(0) for p in policies], p0.model.sizes, p0.cfg.activation)
@@ -605,13 +619,9 @@ def _fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, space: S
                     env_kwargs: dict[str, Any] | None, progress: bool) -> FAILResult:
     S = len(seeds)
     t0 = time.perf_counter()
-    horizon = max(len(tr) for trajs in demo_sets for tr in trajs)
+    horizon, ez, fmap, sim = _expert_side(demo_sets, env_id, space, cfg, seeds, env_kwargs)
     G = cfg.time_buckets
-    ez = [_expert_next(trajs, cfg.kernel_input) for trajs in demo_sets]
-    fmap = make_feature_map([z for z, _ in ez], seeds, kind=cfg.features, n_features=cfg.n_features,
-                            bandwidth=cfg.bandwidth, standardize=cfg.standardize)
     mu_e, has_e, joint_e = _expert_embeddings(fmap, [z for z, _ in ez], [t for _, t in ez], horizon, G)
-    sim = OneStep(env_id, dict(env_kwargs or {}), cache=space.discrete)
     rngs = [np.random.default_rng([s, 31]) for s in seeds]
     demo = _demo_rows(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     model = _ensemble(start)
@@ -700,11 +710,7 @@ def _fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Spa
                   env_kwargs: dict[str, Any] | None, progress: bool) -> FAILResult:
     """Forward training: π_t on the roll-in states at t, matched to the expert's states at t + 1."""
     S, n_ep, k = len(seeds), cfg.episodes, pcfg.history
-    horizon = max(len(tr) for trajs in demo_sets for tr in trajs)
-    ez = [_expert_next(trajs, cfg.kernel_input) for trajs in demo_sets]
-    fmap = make_feature_map([z for z, _ in ez], seeds, kind=cfg.features, n_features=cfg.n_features,
-                            bandwidth=cfg.bandwidth, standardize=cfg.standardize)
-    sim = OneStep(env_id, dict(env_kwargs or {}), cache=space.discrete)
+    horizon, ez, fmap, sim = _expert_side(demo_sets, env_id, space, cfg, seeds, env_kwargs)
     rngs = [np.random.default_rng([s, 37]) for s in seeds]
     demo = _demo_rows(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     model = _ensemble(start)
@@ -829,13 +835,9 @@ def train_alice_cov_fail(
     start, pcfg = _start(demo_sets, space, cfg, seeds, init, progress, "alice-cov-fail")
     S = len(seeds)
     t0 = time.perf_counter()
-    horizon = max(len(tr) for trajs in demo_sets for tr in trajs)
+    horizon, ez, fmap, sim = _expert_side(demo_sets, env_id, space, cfg, seeds, env_kwargs)
     G = cfg.time_buckets
-    ez = [_expert_next(trajs, cfg.kernel_input) for trajs in demo_sets]
-    fmap = make_feature_map([z for z, _ in ez], seeds, kind=cfg.features, n_features=cfg.n_features,
-                            bandwidth=cfg.bandwidth, standardize=cfg.standardize)
     _, _, joint_e = _expert_embeddings(fmap, [z for z, _ in ez], [t for _, t in ez], horizon, G)
-    sim = OneStep(env_id, dict(env_kwargs or {}), cache=space.discrete)
     rngs = [np.random.default_rng([s, 41]) for s in seeds]
     demo = _demo_rows(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     # the expert rows: s*, a*, next states under every action (discrete) and under a*
