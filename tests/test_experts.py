@@ -279,4 +279,5 @@ def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None
     assert "resuming CartPole-v1 from checkpoint" in capsys.readouterr().out
     card = json.loads((path / "card.json").read_text())
     assert card["env_steps"] >= 256 and card["train_wall_s"] >= 1.0
-    assert not ckpt.exists()
+    # the final checkpoint is kept, at the exported model's step count, so a longer recipe can resume
+    assert json.loads((ckpt / "meta.json").read_text())["num_timesteps"] == card["env_steps"]

@@ -113,7 +113,9 @@ def _train_into(
             wall_s=wall_s,
             cache_key=key,
         )
-        shutil.rmtree(ckpt, ignore_errors=True)
+        # keep a final checkpoint (with the replay buffer): a recipe with more steps can resume
+        # from it (copy it into the new cache directory) instead of retraining from scratch
+        _sb3.save_checkpoint(model, ckpt, wall_s)
         summary = ("env_id", "return_mean", "return_std", "train_wall_s", "env_steps")
         print(json.dumps({k: card[k] for k in summary}))
     finally:
