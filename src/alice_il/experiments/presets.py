@@ -101,6 +101,32 @@ PRESETS: dict[str, dict[str, Any]] = {
         "calibration": "latching suite (7 seeds, 20k steps): expert 39.6, BC 41.2 ± 2.6 (mismatch 0.035), BC+H 24.3 ± 18.7 "
         "(mismatch 0.160 with held-out error 0.021), DAgger+H 35.4, ALICE-FAIL+H 40.5.",
     },
+    "halfcheetah/easy": {
+        "regime": "easy",
+        "knobs": {"env": "HalfCheetah-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
+        "description": "Full observation, noiseless demonstrator, MLP (512, 512) as in the paper: BC matches the "
+        "shipped PPO expert.",
+        "calibration": "easy-mujoco (7 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 5348.5 ± 112.2, "
+        "BC 5330.1 ± 258.7, BC+H 5371.7 ± 125.2; diagnose (3 seeds, 3k steps): see docs/presets.md.",
+    },
+    "halfcheetah/goldilocks": {
+        "regime": "goldilocks",
+        "knobs": {"env": "HalfCheetah-v5", "hide": [8, 9, 10, 11, 12, 13, 14, 15, 16], "noise": 0.0,
+                  "hidden": [512, 512]},
+        "description": "All velocities (qvel, obs 8-16) hidden from the learner, the standard POMDP construction "
+        "(misspecified: the expert sees them); noiseless demonstrator, whose states still cover where BC goes "
+        "(bounded ratio).",
+        "calibration": "mujoco-algos (5 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 5415.5, BC 684.6 "
+        "(mismatch 0.335), BC+H 1807.4, DAgger 4341.0 (better on 5 of 5 seeds, 50k queries); diagnose (3 seeds, 3k "
+        "steps): GOLDILOCKS, BC score 0.165, held-out error 0.015 vs mismatch 0.048, coverage 0.96, ratio q99 26.",
+    },
+    "hopper/easy": {
+        "regime": "easy",
+        "knobs": {"env": "Hopper-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
+        "description": "Full observation, noiseless demonstrator, MLP (512, 512): BC matches the shipped TD3 expert.",
+        "calibration": "easy-mujoco (7 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 3528.0 ± 1.3, "
+        "BC 3510.6 ± 31.1, BC+H 3391.9 ± 176.9; diagnose (3 seeds, 3k steps): see docs/presets.md.",
+    },
 }
 
 
