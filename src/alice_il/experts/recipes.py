@@ -156,15 +156,17 @@ RECIPES: dict[str, dict[str, Any]] = {
     },
     "Ant-v5": {
         "algo": "td3",
-        # RL-Zoo trains for 1e6 steps; budget cut to fit about an hour of one core here
-        "n_timesteps": 400_000,
+        # RL-Zoo's 1e6 steps. Not shipped yet: 4e5 steps gave 2,096 (< 3,000) and the 4.5e5-5.5e5
+        # checkpoints swing between 1,400 and 2,500; a paused run of this recipe resumes from
+        # data/experts/Ant-v5-<hash>/checkpoint (docs/experts.md)
+        "n_timesteps": 1_000_000,
         "n_envs": 1,
         "normalize": False,
         "seed": 0,
         "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
         "policy_kwargs": {"net_arch": [128, 128]},
         "source": "rl-baselines3-zoo hyperparams/td3.yml Ant-v3 (mujoco defaults), "
-        "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 4e5",
+        "net [400, 300] -> [128, 128]",
     },
     "Walker2d-v5": {
         "algo": "td3",
