@@ -107,7 +107,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "description": "Full observation, noiseless demonstrator, MLP (512, 512) as in the paper: BC matches the "
         "shipped PPO expert.",
         "calibration": "easy-mujoco (7 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 5348.5 ± 112.2, "
-        "BC 5330.1 ± 258.7, BC+H 5371.7 ± 125.2; diagnose (3 seeds, 3k steps): see docs/presets.md.",
+        "BC 5330.1 ± 258.7, BC+H 5371.7 ± 125.2; diagnose (3 seeds, 3k steps): EASY, score 1.07, held-out error "
+        "0.0009, mismatch 0.0006, coverage 0.99, ratio q99 1.55.",
     },
     "halfcheetah/goldilocks": {
         "regime": "goldilocks",
@@ -125,7 +126,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "knobs": {"env": "Hopper-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
         "description": "Full observation, noiseless demonstrator, MLP (512, 512): BC matches the shipped TD3 expert.",
         "calibration": "easy-mujoco (7 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 3528.0 ± 1.3, "
-        "BC 3510.6 ± 31.1, BC+H 3391.9 ± 176.9; diagnose (3 seeds, 3k steps): see docs/presets.md.",
+        "BC 3510.6 ± 31.1, BC+H 3391.9 ± 176.9; diagnose (3 seeds, 3k steps): EASY, score 1.003, held-out error "
+        "0.25 vs mismatch 0.44 (10%-of-range tolerance; see docs/presets.md), coverage 0.96, ratio q99 4.2.",
     },
 }
 
