@@ -166,10 +166,9 @@ def rollout(
     bar = tqdm(total=n_episodes, desc=desc, disable=not progress, leave=False)
     while len(done_trajs) < n_episodes:
         if int(length[active].max()) >= cap:  # grow every buffer along time
-            grow = [(n_envs, cap) + x.shape[2:] for x in (buf_obs, buf_act, buf_lab, buf_rew)]
+            bufs: list[np.ndarray] = [buf_obs, buf_act, buf_lab, buf_rew]
             buf_obs, buf_act, buf_lab, buf_rew = (
-                np.concatenate([x, np.zeros(g, dtype=x.dtype)], axis=1)
-                for x, g in zip((buf_obs, buf_act, buf_lab, buf_rew), grow)
+                np.concatenate([x, np.zeros((n_envs, cap) + x.shape[2:], dtype=x.dtype)], axis=1) for x in bufs
             )
             cap *= 2
         obs = cur_obs[active]
