@@ -24,6 +24,21 @@ from typing import Any
 RECIPE_KEYS = ("algo", "n_timesteps", "n_envs", "normalize", "seed", "hyperparams", "policy_kwargs", "source")
 ALGOS = ("ppo", "a2c", "dqn", "sac", "td3")
 
+
+def _td3_mujoco(zoo_env: str, n_timesteps: int, cut: str) -> dict[str, Any]:
+    """RL-Zoo's TD3 MuJoCo defaults (``hyperparams/td3.yml``) with [128, 128] networks."""
+    return {
+        "algo": "td3",
+        "n_timesteps": n_timesteps,
+        "n_envs": 1,
+        "normalize": False,
+        "seed": 0,
+        "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
+        "policy_kwargs": {"net_arch": [128, 128]},
+        "source": f"rl-baselines3-zoo hyperparams/td3.yml {zoo_env} (mujoco defaults), net [400, 300] -> [128, 128]{cut}",
+    }
+
+
 RECIPES: dict[str, dict[str, Any]] = {
     "CartPole-v1": {
         "algo": "ppo",
@@ -141,45 +156,15 @@ RECIPES: dict[str, dict[str, Any]] = {
         "policy_kwargs": {},
         "source": "rl-baselines3-zoo hyperparams/ppo.yml Reacher-v2 (tuned), n_timesteps 1e6 -> 3e5",
     },
-    "Hopper-v5": {
-        "algo": "td3",
-        # RL-Zoo trains for 1e6 steps; the 5.5e5 checkpoint already scores ~3,500 on every episode
-        "n_timesteps": 550_000,
-        "n_envs": 1,
-        "normalize": False,
-        "seed": 0,
-        "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
-        # [128, 128] instead of SB3's [400, 300]: 124 vs 55 env steps/s here (see docs/experts.md)
-        "policy_kwargs": {"net_arch": [128, 128]},
-        "source": "rl-baselines3-zoo hyperparams/td3.yml Hopper-v3 (mujoco defaults), "
-        "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 5.5e5",
-    },
-    "Ant-v5": {
-        "algo": "td3",
-        # RL-Zoo's 1e6 steps. Not shipped yet: 4e5 steps gave 2,096 (< 3,000) and the 4.5e5-5.5e5
-        # checkpoints swing between 1,400 and 2,500; a paused run of this recipe resumes from
-        # data/experts/Ant-v5-<hash>/checkpoint (docs/experts.md)
-        "n_timesteps": 1_000_000,
-        "n_envs": 1,
-        "normalize": False,
-        "seed": 0,
-        "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
-        "policy_kwargs": {"net_arch": [128, 128]},
-        "source": "rl-baselines3-zoo hyperparams/td3.yml Ant-v3 (mujoco defaults), "
-        "net [400, 300] -> [128, 128]",
-    },
-    "Walker2d-v5": {
-        "algo": "td3",
-        # RL-Zoo trains for 1e6 steps; the 3e5 checkpoint already clears the 3,500 target
-        "n_timesteps": 300_000,
-        "n_envs": 1,
-        "normalize": False,
-        "seed": 0,
-        "hyperparams": {"learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
-        "policy_kwargs": {"net_arch": [128, 128]},
-        "source": "rl-baselines3-zoo hyperparams/td3.yml Walker2d-v3 (mujoco defaults), "
-        "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 3e5",
-    },
+    # RL-Zoo trains for 1e6 steps; the 5.5e5 checkpoint already scores ~3,500 on every episode.
+    # [128, 128] instead of SB3's [400, 300]: 124 vs 55 env steps/s here (see docs/experts.md)
+    "Hopper-v5": _td3_mujoco("Hopper-v3", 550_000, ", n_timesteps 1e6 -> 5.5e5"),
+    # RL-Zoo's 1e6 steps. Not shipped yet: 4e5 steps gave 2,096 (< 3,000) and the 4.5e5-5.5e5
+    # checkpoints swing between 1,400 and 2,500; a paused run of this recipe resumes from
+    # data/experts/Ant-v5-<hash>/checkpoint (docs/experts.md)
+    "Ant-v5": _td3_mujoco("Ant-v3", 1_000_000, ""),
+    # RL-Zoo trains for 1e6 steps; the 3e5 checkpoint already clears the 3,500 target
+    "Walker2d-v5": _td3_mujoco("Walker2d-v3", 300_000, ", n_timesteps 1e6 -> 3e5"),
 }
 
 
