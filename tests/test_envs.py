@@ -96,7 +96,7 @@ def test_action_history_and_mask_wrappers():
     assert env.observation_space.shape == (7,)
 
 
-MUJOCO = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Reacher-v5"]
+MUJOCO = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Reacher-v5", "alice_il/AntNoContact-v5"]
 
 
 @pytest.mark.parametrize("env_id", MUJOCO)

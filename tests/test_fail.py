@@ -184,7 +184,10 @@ def test_expert_policy_has_zero_loss_and_a_wrong_one_gets_a_gradient(demos, spac
     assert float((diff**2).sum(-1).max()) < 1e-10
     for objective in ("mmd2", "mmd"):
         pay, ok, mmd2 = pooled_payoff(e, rows.g, valid, mu_e, has_e, objective, 0.2, diff_groups=diff)
-        assert abs(float((pay * ok).sum().detach())) < 1e-5 and abs(float(mmd2.sum())) < 1e-5
+        assert abs(float(mmd2.sum())) < 1e-5
+        if objective == "mmd2":  # payoff 2<diff, e>: zero with diff. (The unit-ball witness of "mmd" is
+            # diff / |diff|, a direction that is arbitrary when |diff| is rounding noise: no value to check.)
+            assert abs(float((pay * ok).sum().detach())) < 1e-5
     pay, value = per_state_payoff(e, fmap(rows.target), "mmd", 0.2)
     assert float(value.max()) < 1e-3
     # a wrong policy: always push left — positive MMD and a non-zero gradient on the policy
@@ -228,8 +231,8 @@ def test_minimising_the_fail_loss_moves_a_wrong_policy_towards_the_expert(demos,
 
     before = agree()
     cfg = FAILConfig(lr=3e-3)
-    _, _, div0 = _train(model, rows, "pooled", fmap, cfg, 1, pcfg, space, [np.random.default_rng(0)], mu_e=mu_e, has_e=has_e)
-    _, _, div = _train(model, rows, "pooled", fmap, cfg, 300, pcfg, space, [np.random.default_rng(0)], mu_e=mu_e, has_e=has_e)
+    _, _, div0, _ = _train(model, rows, "pooled", fmap, cfg, 1, pcfg, space, [np.random.default_rng(0)], mu_e=mu_e, has_e=has_e)
+    _, _, div, _ = _train(model, rows, "pooled", fmap, cfg, 300, pcfg, space, [np.random.default_rng(0)], mu_e=mu_e, has_e=has_e)
     assert div[0] < 0.5 * div0[0]
     assert agree() > max(before, 0.6) + 0.1
 
@@ -262,6 +265,63 @@ def test_continuous_score_function_gradient_is_finite_and_nonzero():
     grads = [p.grad for p in model.parameters()]
     assert all(torch.isfinite(g).all() for g in grads) and sum(float(g.norm()) for g in grads) > 0
     assert float(value.mean()) > 0
+
+
+def _pendulum_rows(seed=0):
+    """Per-state (Loss 3) rows on Pendulum with K actions drawn from a Gaussian policy."""
+    from alice_il.algorithms.alice.fail import _sample_actions
+
+    env_id = "Pendulum-v1"
+    sp = space_of(make(env_id))
+    trajs = rollout(env_id, RandomPolicy(sp, seed=seed), 2, seed=3, record_states=True, max_steps=40)
+    tx = flatten(trajs)
+    sim = OneStep(env_id, cache=False)
+    pcfg = PolicyConfig(head="gaussian").resolved(sp)
+    model = EnsembleMLP([3, 32, 2], 1, seeds=[seed])
+    zt = _kernel_next(sim.step(tx.states, tx.labels[:, None]), "obs")[:, 0]
+    fmap = make_feature_map([zt], [0], n_features=64)
+    rows = Rows(x=torch.from_numpy(tx.obs)[None], z=torch.zeros(0), n=np.array([len(tx)]),
+                target=torch.from_numpy(zt)[None], w=torch.ones(1, len(tx)))
+    rngs = [np.random.default_rng(seed)]
+
+    def resample(r):
+        return _sample_actions(model, r, [tx.states], sim, 6, rngs, pcfg, sp, "obs")
+
+    return model, resample(rows), resample, fmap, pcfg, sp, rngs
+
+
+def _kl_on_all_rows(model, rows, fmap, pcfg, sp):
+    from alice_il.algorithms.alice.fail import _approx_kl
+
+    with torch.no_grad():
+        e = embed(model(rows.x), rows, fmap, pcfg, sp)
+    return float(_approx_kl(e.ratio, torch.ones(1, rows.x.shape[1]))[0])
+
+
+def test_target_kl_keeps_the_continuous_update_inside_its_trust_region():
+    """Without it, many Adam updates on one draw of actions carry π_θ far from π_old (the importance
+    ratios leave the clip range, the estimate is no longer valid: what broke FAIL on MuJoCo)."""
+    from alice_il.algorithms.alice.fail import _approx_kl, _train
+
+    assert float(_approx_kl(torch.ones(1, 3, 4), torch.ones(1, 3))[0]) == 0.0
+    r = torch.tensor([[[0.5, 2.0]]])
+    assert float(_approx_kl(r, torch.ones(1, 1))[0]) == pytest.approx(((0.5 - 1 - np.log(0.5)) + (1 - np.log(2))) / 2)
+    kls = {}
+    for target in (0.0, 0.002):
+        model, rows, _, fmap, pcfg, sp, rngs = _pendulum_rows()
+        cfg = FAILConfig(lr=1e-3, batch_size=64, target_kl=target, objective="mmd")
+        _, _, _, triggered = _train(model, rows, "per-state", fmap, cfg, 300, pcfg, sp, rngs)
+        kls[target] = (_kl_on_all_rows(model, rows, fmap, pcfg, sp), triggered)
+    assert kls[0.0][1] == 0 and kls[0.0][0] > 0.008  # 300 updates on one draw: 5x past the target
+    assert kls[0.002][1] == 1 and kls[0.002][0] < 0.005  # stopped at the boundary (no resample: the fit ends)
+    # with a resample function the fit redraws the actions instead and runs all its updates
+    model, rows, resample, fmap, pcfg, sp, rngs = _pendulum_rows()
+    cfg = FAILConfig(lr=1e-3, batch_size=64, target_kl=0.002, objective="mmd")
+    rows, loss, _, triggered = _train(model, rows, "per-state", fmap, cfg, 300, pcfg, sp, rngs, resample=resample)
+    assert triggered >= 2 and np.isfinite(loss).all()
+    assert _kl_on_all_rows(model, rows, fmap, pcfg, sp) < 0.005  # measured on the last draw
+    with pytest.raises(ValueError, match="target_kl"):
+        FAILConfig(target_kl=-1).check()
 
 
 def test_configs_are_strict():

@@ -10,10 +10,10 @@ from alice_il.experts.core import evaluate as expert_episodes
 
 pytest.importorskip("mujoco")
 
-MUJOCO = ("HalfCheetah-v5", "Reacher-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5")
+MUJOCO = ("HalfCheetah-v5", "Reacher-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "alice_il/AntNoContact-v5")
 SHIPPED = [e for e in MUJOCO if e in shipped_experts()]
 #: Thresholds the shipped experts must clear (issue 6): a convincing expert, not just "trained".
-TARGET = {"HalfCheetah-v5": 4500.0, "Reacher-v5": -5.0, "Hopper-v5": 3000.0, "Walker2d-v5": 3500.0, "Ant-v5": 3000.0}
+TARGET = {"HalfCheetah-v5": 4500.0, "Reacher-v5": -5.0, "Hopper-v5": 3000.0, "Walker2d-v5": 3500.0, "Ant-v5": 3000.0, "alice_il/AntNoContact-v5": 3000.0}
 
 
 def test_halfcheetah_expert_is_shipped() -> None:

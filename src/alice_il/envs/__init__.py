@@ -33,7 +33,7 @@ class EnvError(ValueError):
     """Unknown env id or unsupported space; the message names the fix."""
 
 
-_OUR_ENV_MODULES = ("alice_il.envs.toys", "alice_il.envs.yellow_light")
+_OUR_ENV_MODULES = ("alice_il.envs.toys", "alice_il.envs.yellow_light", "alice_il.envs.mujoco")
 
 
 def _register_ours() -> None:

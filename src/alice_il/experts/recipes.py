@@ -165,6 +165,8 @@ RECIPES: dict[str, dict[str, Any]] = {
     "Ant-v5": _td3_mujoco("Ant-v3", 1_000_000, ""),
     # RL-Zoo trains for 1e6 steps; the 3e5 checkpoint already clears the 3,500 target
     "Walker2d-v5": _td3_mujoco("Walker2d-v3", 300_000, ", n_timesteps 1e6 -> 3e5"),
+    # Ant-v5 without the contact forces in the observation (alice_il.envs.mujoco): RL-Zoo's 1e6 steps
+    "alice_il/AntNoContact-v5": _td3_mujoco("Ant-v3", 1_000_000, ""),
 }
 
 

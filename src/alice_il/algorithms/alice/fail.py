@@ -136,6 +136,9 @@ class FAILConfig:
     """Continuous actions: PPO clip c on π_θ / π_old."""
     resample_every: int = 0
     """Continuous actions: redraw the K actions every this many updates (0: once per iteration / step)."""
+    target_kl: float = 0.0
+    """Continuous actions: trust region. When the minibatch estimate of KL(π_old ‖ π_θ) exceeds it,
+    redraw the K actions from the current policy (iterative) or end the fit (forward). 0 = off."""
     bc_weight: float = 0.0
     """Weight of an added BC term on the demonstrations (0 = the paper's loss alone)."""
     selection: str = "mmd"
@@ -157,6 +160,8 @@ class FAILConfig:
             raise ValueError(f"n_features must be an even number >= 2, got {self.n_features}")
         if not (self.lr > 0 and self.bc_weight >= 0 and self.bandwidth >= 0 and 0 < self.ratio_clip < 1):
             raise ValueError("need lr > 0, bc_weight >= 0, bandwidth >= 0 and 0 < ratio_clip < 1")
+        if self.target_kl < 0 or self.resample_every < 0:
+            raise ValueError("need target_kl >= 0 and resample_every >= 0")
 
 
 @dataclass(frozen=True)
@@ -441,11 +446,12 @@ def _train(
     model: EnsembleMLP, rows: Rows, kind: str, fmap: FeatureMap, cfg: FAILConfig, steps: int, pcfg: PolicyConfig,
     space: Space, rngs: Sequence[np.random.Generator], *, mu_e: torch.Tensor | None = None,
     has_e: torch.Tensor | None = None, demo: _Demo | None = None, resample: Any = None, bar: Any = None,
-) -> tuple[Rows, np.ndarray, np.ndarray]:
+) -> tuple[Rows, np.ndarray, np.ndarray, int]:
     """``steps`` Adam updates of the FAIL loss (``kind`` "pooled": Loss 2; "per-state": Loss 3).
 
-    Returns the (possibly resampled) rows and the per-member mean loss and divergence estimate
-    over the last quarter of the updates.
+    Returns the (possibly resampled) rows, the per-member mean loss and divergence estimate over
+    the last quarter of the updates made, and how often ``target_kl`` triggered (a redraw through
+    ``resample``, or without it the end of the fit).
     """
     S = len(rows.n)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -453,6 +459,8 @@ def _train(
     f_fixed: torch.Tensor | None = None
     tail = max(1, steps // 4)
     loss_acc, div_acc = np.zeros(S), np.zeros(S)
+    n_acc, triggered = 0, 0
+    last = (np.zeros(S), np.zeros(S))
     for step in range(steps):
         if resample is not None and cfg.resample_every and step and step % cfg.resample_every == 0:
             rows = resample(rows)
@@ -462,6 +470,14 @@ def _train(
         b = _batch(rows, idx)
         out = model(b.x)
         e = embed(out, b, fmap, pcfg, space)
+        if cfg.target_kl > 0 and e.ratio is not None and _approx_kl(e.ratio, valid).max() > cfg.target_kl:
+            triggered += 1
+            if resample is None:
+                break
+            rows = resample(rows)
+            if bar is not None:
+                bar.update(1)
+            continue
         if kind == "pooled":
             assert b.g is not None and mu_e is not None and has_e is not None
             pay, ok, mmd2_rows = pooled_payoff(e, b.g, valid, mu_e, has_e, cfg.objective, cfg.ratio_clip, f_fixed)
@@ -484,12 +500,24 @@ def _train(
         opt.zero_grad(set_to_none=True)
         total.sum().backward()
         opt.step()
+        last = (loss.detach().numpy(), div.detach().numpy())
         if step >= steps - tail:
-            loss_acc += loss.detach().numpy()
-            div_acc += div.detach().numpy()
+            loss_acc += last[0]
+            div_acc += last[1]
+            n_acc += 1
         if bar is not None:
             bar.update(1)
-    return rows, loss_acc / tail, div_acc / tail
+    if n_acc == 0:  # the fit ended (target_kl) before the tail: report its last update
+        return rows, last[0], last[1], triggered
+    return rows, loss_acc / n_acc, div_acc / n_acc, triggered
+
+
+def _approx_kl(ratio: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Per member, the mean over valid rows and K samples (drawn from π_old) of (ρ − 1) − log ρ,
+    an unbiased non-negative estimate of KL(π_old ‖ π_θ); ratio (S, B, K), valid (S, B) -> (S,)."""
+    r = ratio.detach().clamp_min(1e-12)
+    k = ((r - 1) - torch.log(r)).mean(-1)
+    return (k * valid).sum(1) / valid.sum(1).clamp_min(1)
 
 
 def _full_witness(model: EnsembleMLP, rows: Rows, kind: str, fmap: FeatureMap, cfg: FAILConfig, pcfg: PolicyConfig,
@@ -668,11 +696,12 @@ def _fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, space: S
             def resample(r: Rows, _st: list[np.ndarray] = states_m) -> Rows:
                 return _sample_actions(model, r, _st, sim, cfg.action_samples, rngs, pcfg, space, cfg.kernel_input)
             rows = resample(rows)
-        rows, loss, div = _train(model, rows, "pooled", fmap, cfg, cfg.steps, pcfg, space, rngs, mu_e=mu_e, has_e=has_e,
-                                 demo=demo, resample=resample, bar=bar)
+        rows, loss, div, n_kl = _train(model, rows, "pooled", fmap, cfg, cfg.steps, pcfg, space, rngs, mu_e=mu_e,
+                                       has_e=has_e, demo=demo, resample=resample, bar=bar)
         loss_it[i], div_it[i] = loss, div
         for m in range(S):
-            history[-S + m].update({"losses/surrogate": float(loss[m]), "losses/fail_mmd2": float(div[m])})
+            history[-S + m].update({"losses/surrogate": float(loss[m]), "losses/fail_mmd2": float(div[m]),
+                                    "fail/kl_redraws": n_kl})
         iterates.append(_snapshot(model, pcfg, space, start))
     bar.close()
     extra = [{"sim_cache_hits": sim.hits} for _ in range(S)]
@@ -758,7 +787,7 @@ def _fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Spa
                 mu_e[m, 0] = fmap(torch.from_numpy(exp_z[m]).expand(S, -1, -1))[m].mean(0)
                 has_e[m, 0] = True
         # members without learner rows or expert rows at t keep their policy (zero loss)
-        _, loss, div = _train(model, rows, "pooled", fmap, cfg, cfg.steps_per_t, pcfg, space, rngs, mu_e=mu_e,
+        _, loss, div, _ = _train(model, rows, "pooled", fmap, cfg, cfg.steps_per_t, pcfg, space, rngs, mu_e=mu_e,
                               has_e=has_e & torch.from_numpy(n_alive > 1)[:, None], demo=demo)
         loss_t.append(loss)
         div_t.append(div)
@@ -895,11 +924,12 @@ def train_alice_cov_fail(
             def resample(r: Rows) -> Rows:
                 return _sample_actions(model, r, ex_states, sim, cfg.action_samples, rngs, pcfg, space, cfg.kernel_input)
             rows = resample(rows)
-        rows, loss, div = _train(model, rows, "per-state", fmap, cfg, cfg.steps, pcfg, space, rngs, demo=demo,
-                                 resample=resample, bar=bar)
+        rows, loss, div, n_kl = _train(model, rows, "per-state", fmap, cfg, cfg.steps, pcfg, space, rngs, demo=demo,
+                                       resample=resample, bar=bar)
         loss_it[i], div_it[i] = loss, div
         for m in range(S):
-            history[-S + m].update({"losses/surrogate": float(loss[m]), "losses/cov_fail_ipm": float(div[m])})
+            history[-S + m].update({"losses/surrogate": float(loss[m]), "losses/cov_fail_ipm": float(div[m]),
+                                    "fail/kl_redraws": n_kl})
         iterates.append(_snapshot(model, pcfg, space, start))
     bar.close()
     extra = [{"ess": float(ess_it[-1, m] * n[m]) if cfg.iterations else None,
