@@ -42,6 +42,16 @@ def test_benchmark_experts_are_shipped() -> None:
     assert set(BENCHMARK) <= set(shipped_experts())
 
 
+def test_a_namespaced_shipped_expert_is_listed_by_its_full_id(tmp_path, monkeypatch) -> None:
+    import alice_il.experts.load as load
+
+    for env_id in ("CartPole-v1", "alice_il/AntNoContact-v5"):
+        (tmp_path / env_id).mkdir(parents=True)
+        (tmp_path / env_id / "card.json").write_text("{}")
+    monkeypatch.setattr(load, "ZOO", tmp_path)
+    assert load.shipped_experts() == ["CartPole-v1", "alice_il/AntNoContact-v5"]
+
+
 def test_shipped_experts_load_without_sb3() -> None:
     code = (
         "import sys, numpy as np\n"

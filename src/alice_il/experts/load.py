@@ -25,8 +25,9 @@ SPEC_FORMS = (
 
 
 def shipped_experts() -> list[str]:
-    """Env ids with an expert committed in the package (``alice_il/experts/zoo/<env_id>/``)."""
-    return sorted(p.parent.name for p in ZOO.glob(f"*/{CARD}"))
+    """Env ids with an expert committed in the package (``alice_il/experts/zoo/<env_id>/``; a
+    namespaced id such as ``alice_il/AntNoContact-v5`` is a nested directory)."""
+    return sorted(p.parent.relative_to(ZOO).as_posix() for p in ZOO.glob(f"**/{CARD}"))
 
 
 def load_expert(spec: str | os.PathLike[str] | None, env_id: str) -> Expert:
