@@ -13,14 +13,25 @@ pytest.importorskip("mujoco")
 MUJOCO = ("HalfCheetah-v5", "Reacher-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "alice_il/AntNoContact-v5")
 SHIPPED = [e for e in MUJOCO if e in shipped_experts()]
 #: Thresholds the shipped experts must clear (issue 6): a convincing expert, not just "trained".
-# issue 6's targets; the shipped Ant expert's card mean is 2,999.5 ± 314.2 (median 3,046; 3,032.1 on
-# the 50 selection episodes), 0.5 short of 3,000, so its floor here is 2,950 (docs/experts.md § Ant)
 TARGET = {"HalfCheetah-v5": 4500.0, "Reacher-v5": -5.0, "Hopper-v5": 3000.0, "Walker2d-v5": 3500.0,
-          "Ant-v5": 3000.0, "alice_il/AntNoContact-v5": 2950.0}
+          "Ant-v5": 3000.0, "alice_il/AntNoContact-v5": 3000.0}
+#: Shipped experts known to miss their target (docs/experts.md); strict, so a better one fails it
+SHORT_OF_TARGET = {
+    "alice_il/AntNoContact-v5": "card mean 2,999.5 ± 314.2 (median 3,046): 0.5 below 3,000",
+}
 
 
 def test_halfcheetah_expert_is_shipped() -> None:
     assert "HalfCheetah-v5" in SHIPPED
+
+
+@pytest.mark.parametrize("env_id", [
+    pytest.param(e, marks=pytest.mark.xfail(strict=True, reason=SHORT_OF_TARGET[e])) if e in SHORT_OF_TARGET else e
+    for e in SHIPPED
+])
+def test_shipped_mujoco_expert_clears_its_target(env_id: str) -> None:
+    card = load_expert(None, env_id).card
+    assert card["return_mean"] >= TARGET[env_id], card["return_mean"]
 
 
 @pytest.mark.parametrize("env_id", SHIPPED)
@@ -28,7 +39,6 @@ def test_shipped_mujoco_expert_loads_and_matches_its_card(env_id: str) -> None:
     expert = load_expert(None, env_id)
     card = expert.card
     assert card["env_id"] == env_id and not expert.space.discrete
-    assert card["return_mean"] >= TARGET[env_id], card["return_mean"]
     assert card["eval"]["episodes"] == 50 and card["train_wall_s"] and card["env_steps"] > 0
     assert card["sb3_agreement"]["max_abs_diff"] < 1e-4
     # one fresh episode (a seed the card did not use): plausible against the card's 50
