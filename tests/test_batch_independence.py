@@ -36,7 +36,9 @@ CASES = [
     ("alice-fail", SMALL["alice-fail"]),
     ("alice-fail", {"variant": "forward", "episodes": 3, "steps_per_t": 3}),
     ("alice-fail", {**SMALL["alice-fail"], "adversary_every": 3, "bc_weight": 0.5, "batch_size": 64}),
+    ("alice-fail", {**SMALL["alice-fail"], "adversary": "state-action"}),
     ("alice-cov-fail", SMALL["alice-cov-fail"]),
+    ("alice-cov-fail", {"variant": "forward", "episodes": 3, "steps_per_t": 3, "window": 2}),
 ]
 
 
@@ -60,7 +62,8 @@ def test_alone_batched_and_unbatched_rows_are_identical(algo: str, params: dict[
     ("alice-fail", {"iterations": 1, "episodes": 2, "steps": 10, "action_samples": 3}),
     ("alice-fail", {"iterations": 1, "episodes": 2, "steps": 10, "action_samples": 3, "target_kl": 0.01}),
     ("alice-cov-fail", {"iterations": 1, "episodes": 2, "steps": 10, "action_samples": 3, "resample_every": 4}),
-], ids=["bc", "fail", "fail-target-kl", "cov-fail"])
+    ("alice-cov-fail", {"variant": "forward", "episodes": 2, "steps_per_t": 2, "action_samples": 3, "window": 2}),
+], ids=["bc", "fail", "fail-target-kl", "cov-fail", "cov-fail-forward"])
 def test_continuous_actions_rows_are_batch_independent(algo: str, params: dict[str, Any]) -> None:
     cfg = RunConfig(env="Pendulum-v1", algo=algo, demos=3, steps=200, eval_episodes=2, heldout=1, hidden=(16,),
                     max_steps=40, params=params)

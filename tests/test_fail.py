@@ -324,11 +324,181 @@ def test_configs_are_strict():
         from_dict(FAILConfig, {"adversary_evry": 2}, where="params")
     with pytest.raises(ValueError, match="objective"):
         FAILConfig(objective="kl").check()
-    with pytest.raises(ValueError, match="iterative"):
-        CovFAILConfig(variant="forward").check()
+    CovFAILConfig(variant="forward").check()
     cfg = from_dict(CovFAILConfig, {"alpha": 0.5, "features": "linear", "adversary_every": 5}, where="params")
     cfg.check()
-    assert cfg.objective == "mmd" and FAILConfig().objective == "mmd2"
+    # the paper's IPM (unsquared MMD, unit-ball witness) is the default of both; the square is an option
+    assert cfg.objective == "mmd" and FAILConfig().objective == "mmd"
+    FAILConfig(objective="mmd2").check()
+    with pytest.raises(ValueError, match="adversary"):
+        FAILConfig(adversary="action").check()
+    with pytest.raises(ValueError, match="stationary"):
+        FAILConfig(adversary="state-action", variant="forward").check()
+    with pytest.raises(ValueError, match="alice-fail's"):
+        CovFAILConfig(adversary="state-action").check()
+    with pytest.raises(ValueError, match="window"):
+        CovFAILConfig(window=-1).check()
+
+
+# --- the state–action adversary ----------------------------------------------------------------
+
+
+def _brute_pair_embedding(states, prev, probs_of, fmap, n_actions):
+    """Σ_a π(a|s) Σ_a' π(a'|s'_a) φ(s'_a, a') state by state, through a fresh env restored to each s,
+    with φ(s', a') = e_{a'} ⊗ φ(s') (a terminated s'_a has no next action)."""
+    env = make(CARTPOLE)
+    env.reset(seed=0)
+    out = []
+    for s, pv in zip(states, prev):
+        p = probs_of(env_obs(env, s)[None], pv[None])[0]
+        e = torch.zeros(n_actions * fmap.dim, dtype=torch.float64)
+        for a in range(n_actions):
+            set_state(env, s, 0)
+            o, _, term, _, _ = env.step(a)
+            from alice_il.envs import get_state
+
+            phi = fmap(torch.from_numpy(get_state(env).astype(np.float32))[None, None])[0, 0].double()
+            if term:
+                continue
+            q = probs_of(np.asarray(o, dtype=np.float32)[None], np.concatenate([[a], pv[:-1]])[None])[0]
+            for a2 in range(n_actions):
+                e[a2 * fmap.dim:(a2 + 1) * fmap.dim] += p[a] * q[a2] * phi
+        out.append(e)
+    return torch.stack(out)
+
+
+def env_obs(env, s):
+    """The observation of simulator state s (CartPole: the state itself)."""
+    set_state(env, s, 0)
+    return np.asarray(env.unwrapped.state, dtype=np.float32)
+
+
+def _pair_rows(demos, space, history=2):
+    """Rows of a few expert states (one of them about to fall: both next states terminate) with the
+    state–action inputs built by the production code, a policy reading two previous actions, its model."""
+    from types import SimpleNamespace
+
+    from alice_il.algorithms.alice.fail_rows import member_features, next_features
+
+    tx = flatten(demos, history=history)
+    states = np.concatenate([tx.states[[0, 7, 30, 55]], [[0.1, 0.3, 0.209, 0.6]]])
+    prev = np.concatenate([tx.prev_acts[[0, 7, 30, 55]], [[1, 0]]])
+    obs = states.astype(np.float32)
+    pcfg = PolicyConfig(history=history).resolved(space)
+    norm = SimpleNamespace(mean=np.array([0.0, 0.1, 0.0, -0.1, 0.5, 0.5, 0.4, 0.6], np.float32),
+                           std=np.array([1.0, 2.0, 0.3, 1.5, 0.5, 0.5, 0.6, 0.4], np.float32))
+    nx = OneStep(CARTPOLE).enumerate(states)
+    xn, live = next_features(nx, prev, pcfg, space, norm)
+    x = member_features(obs, prev, pcfg, space, norm)
+    fmap = make_feature_map([tx.next_states.astype(np.float32)], [0], n_features=16)
+    rows = Rows(x=torch.from_numpy(x)[None], z=torch.from_numpy(kernel_next(nx, "state"))[None], n=np.array([len(x)]),
+                g=torch.zeros(1, len(x), dtype=torch.int64), xn=torch.from_numpy(xn)[None], live=torch.from_numpy(live)[None])
+    model = EnsembleMLP([x.shape[1], 8, 2], 1, seeds=[5])
+
+    def probs_of(o, pv):
+        f = torch.from_numpy(member_features(o, pv, pcfg, space, norm))[None]
+        with torch.no_grad():
+            return torch.softmax(model(f)[0], -1).double()
+
+    return states, prev, rows, model, fmap, pcfg, probs_of, nx
+
+
+def test_state_action_embedding_equals_brute_force(demos, space):
+    from alice_il.algorithms.alice.fail_rows import model_embed
+
+    states, prev, rows, model, fmap, pcfg, probs_of, nx = _pair_rows(demos, space)
+    assert nx.terminated[-1].all() and not nx.terminated[:-1].any()
+    e = model_embed(model, rows, fmap, pcfg, space)
+    brute = _brute_pair_embedding(states, prev, probs_of, fmap, 2)
+    assert e.emb.shape == (1, len(states), 2 * fmap.dim)
+    torch.testing.assert_close(e.emb[0].double(), brute, atol=1e-5, rtol=1e-5)
+    assert float(e.emb[0, -1].abs().max()) == 0.0  # both actions end the episode: no next action, no mass
+    # the payoff is ⟨f, e(s)⟩ for a fixed witness f, with a gradient through π(a|s) *and* π(a'|s'_a)
+    out = model(rows.x).detach().requires_grad_()
+    out_next = model(rows.xn.reshape(1, -1, rows.xn.shape[-1])).reshape(1, len(states), 2, 2).detach().requires_grad_()
+    from alice_il.algorithms.alice.fail_loss import _payoff
+
+    e = embed(out, rows, fmap, pcfg, space, out_next)
+    f = torch.randn(1, len(states), 2 * fmap.dim)
+    pay = _payoff(e, f, 0.2)
+    torch.testing.assert_close(pay, (f * e.emb).sum(-1), atol=1e-5, rtol=1e-5)
+    pay.sum().backward()
+    assert float(out.grad[0, :-1].abs().sum()) > 1e-4 and float(out_next.grad[0, :-1].abs().sum()) > 1e-4
+    assert float(out_next.grad[0, -1].abs().sum()) == 0.0  # terminated next states: nothing to move
+
+
+def test_expert_state_action_embedding_is_the_mean_over_consecutive_pairs(demos):
+    from alice_il.algorithms.alice.fail_loss import next_pairs
+
+    z, a, t = next_pairs(demos, "state")
+    assert len(z) == sum(len(tr) - 1 for tr in demos)
+    fmap = make_feature_map([z], [0], n_features=16)
+    mu, has, _ = expert_embeddings(fmap, [z], [t], 120, 3, [a], 2)
+    sums, cnt = torch.zeros(3, 32, dtype=torch.float64), torch.zeros(3)
+    for tr in demos:
+        for k in range(len(tr) - 1):  # the pair (s*_{k+1}, a*_{k+1}) of transition k
+            phi = fmap(torch.from_numpy(tr.states[k + 1].astype(np.float32))[None, None])[0, 0].double()
+            b = min(k * 3 // 120, 2)
+            sums[b, int(tr.labels[k + 1]) * 16:(int(tr.labels[k + 1]) + 1) * 16] += phi
+            cnt[b] += 1
+    torch.testing.assert_close(mu[0].double(), sums / cnt[:, None].double(), atol=1e-5, rtol=1e-5)
+    assert has[0].all()
+
+
+def test_state_action_adversary_gradient_is_nonzero_and_reaches_the_next_action(demos, space):
+    _, _, rows, model, fmap, pcfg, _, _ = _pair_rows(demos, space)
+    from alice_il.algorithms.alice.fail_rows import model_embed
+
+    tx = flatten(demos)
+    pz, pa, pt = __import__("alice_il.algorithms.alice.fail_loss", fromlist=["next_pairs"]).next_pairs(demos, "state")
+    mu_e, has_e, _ = expert_embeddings(fmap, [pz], [pt * 0], 120, 1, [pa], 2)
+    assert len(tx)
+    for objective in ("mmd", "mmd2"):
+        model.zero_grad()
+        e = model_embed(model, rows, fmap, pcfg, space)
+        pay, ok, mmd2 = pooled_payoff(e, rows.g, torch.ones(1, rows.x.shape[1]), mu_e, has_e, objective, 0.2)
+        assert float(mmd2.sum() / ok.sum()) > 1e-3
+        ((pay * ok).sum() / ok.sum()).backward()
+        assert sum(float(p.grad.norm()) for p in model.parameters()) > 1e-4
+    # with π(a|s) held fixed, the next action alone still carries a gradient
+    model.zero_grad()
+    out_next = model(rows.xn.reshape(1, -1, rows.xn.shape[-1])).reshape(1, rows.x.shape[1], 2, 2)
+    e = embed(model(rows.x).detach(), rows, fmap, pcfg, space, out_next)
+    pay, ok, _ = pooled_payoff(e, rows.g, torch.ones(1, rows.x.shape[1]), mu_e, has_e, "mmd", 0.2)
+    ((pay * ok).sum() / ok.sum()).backward()
+    assert sum(float(p.grad.norm()) for p in model.parameters()) > 1e-4
+
+
+def test_state_action_adversary_refuses_continuous_actions():
+    sp = space_of(make("Pendulum-v1"))
+    trajs = rollout("Pendulum-v1", RandomPolicy(sp, seed=0), 1, seed=3, record_states=True, max_steps=10)
+    with pytest.raises(ValueError, match="discrete actions"):
+        train_alice_fail([trajs], "Pendulum-v1", sp, FAILConfig(adversary="state-action"), [0], progress=False)
+
+
+# --- ALICE-Cov-FAIL forward -------------------------------------------------------------------------
+
+
+def test_cov_fail_forward_trains_a_time_indexed_policy(demos, space):
+    from alice_il.policies.nonstationary import TimeIndexedPolicy
+
+    cfg = CovFAILConfig(variant="forward", episodes=3, steps_per_t=5, window=2, min_learner=4,
+                        bc=BCConfig(fit=FitConfig(steps=50)))
+    res = train_alice_cov_fail([demos], CARTPOLE, space, cfg, [0], progress=False)
+    pol, info = res.policies[0], res.info[0]
+    T = max(len(tr) for tr in demos)
+    assert isinstance(pol, TimeIndexedPolicy) and pol.horizon == T == info["horizon_trained"]
+    assert info["variant"] == "forward" and info["expert_queries"] == 0 and np.isfinite(info["loss"])
+    assert 0 < info["ess_fraction"] <= 1 and info["kept_steps"] == 0
+    assert info["uniform_steps"] < T  # the ratio reweighed most steps
+    assert len(res.history) == T and all(np.isfinite(h["losses/cov_fail_ipm"]) for h in res.history)
+    w0 = res.init[0].model.weights[0][0]
+    ws = [pol.model.weights[0][t] for t in (0, T // 2, T - 1)]
+    assert all(not torch.equal(w, w0) for w in ws) and not torch.equal(ws[0], ws[-1])  # warm-started, then moved on
+    # the policy acts per step
+    tx = flatten(demos)
+    a = pol.act(tx.obs[:5], tx.prev_acts[:5], tx.t[:5])
+    assert a.shape == (5,) and set(a.tolist()) <= {0, 1}
 
 
 # --- end to end through the runner (tiny budgets) ----------------------------------------------
@@ -338,6 +508,8 @@ def test_configs_are_strict():
     ("alice-fail", {"iterations": 1, "steps": 30, "episodes": 2}),
     ("alice-fail", {"variant": "forward", "steps_per_t": 2, "episodes": 3, "adversary_every": 2}),
     ("alice-cov-fail", {"iterations": 1, "steps": 30, "episodes": 2, "adversary_every": 3}),
+    ("alice-fail", {"iterations": 1, "steps": 30, "episodes": 2, "adversary": "state-action"}),
+    ("alice-cov-fail", {"variant": "forward", "steps_per_t": 2, "episodes": 2, "window": 2}),
 ])
 def test_runner_rows_have_zero_expert_queries_and_log_the_loss(algo, params):
     from alice_il.experiments.runner import run_cell

@@ -1,5 +1,5 @@
 """ALICE-Cov-FAIL (Loss 3): the density-ratio-weighted per-state IPM from the expert's states,
-iterative (stationary policy, Algorithm 1), from a BC start (DESIGN.md A.4).
+iterative (stationary policy, Algorithm 1), from a BC start (the paper's section 4; docs/alice-fail.md).
 
 Reset the simulator to the *expert's* recorded state s*, compare the learner's next-state
 distribution with the next state under the expert's label a*, and weight by the state-level
@@ -34,12 +34,15 @@ from alice_il.algorithms.alice.fail_rows import (
     DemoRows,
     FAILResult,
     Member,
+    RollIns,
     close,
     ensemble,
+    fit_fail,
     member_features,
     pad,
     refit_members,
     run_members,
+    sample_actions,
     score_iterate,
     select,
     setup,
@@ -50,7 +53,7 @@ from alice_il.algorithms.alice.ratio import CovConfig, cov_weights, ratio_inputs
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.iterates import run_iterates
 from alice_il.envs import Space
-from alice_il.policies import LearnerPolicy, PolicyConfig
+from alice_il.policies import EnsembleMLP, LearnerPolicy, PolicyConfig
 from alice_il.types import Trajectory, flatten
 
 
@@ -60,13 +63,22 @@ class CovFAILConfig(FAILConfig, CovConfig):
 
     objective: str = "mmd"
     """mmd (the per-state IPM ℓ_ipm of Loss 3) | mmd2 (its square)."""
+    window: int = 5
+    """Forward: steps t−w … t+w feed step t's fit (expert rows) and ratio (expert rows and roll-in states)."""
+    min_learner: int = 10
+    """Forward: fewer roll-in states than this in step t's window: uniform weights at t."""
 
     def check(self) -> None:
+        from alice_il.types import check_range
+
         FAILConfig.check(self)
         CovConfig.check(self)
-        if self.variant != "iterative":
-            raise ValueError("alice-cov-fail is implemented as the iterative (stationary) variant only; "
-                             "use variant='iterative' (the forward variant is alice-fail's)")
+        check_range("window", self.window, 0, 100_000, integer=True)
+        check_range("min_learner", self.min_learner, 0, None, integer=True)
+        if self.adversary != "state":
+            raise ValueError("alice-cov-fail compares next states from the expert's states (the expert's action "
+                             "after s'(s*, a*) is not observed): use adversary='state' (the state-action "
+                             "adversary is alice-fail's)")
 
 
 def train_alice_cov_fail(
@@ -81,9 +93,10 @@ def train_alice_cov_fail(
     progress: bool = True,
     log_dir: str | Path | None = None,
 ) -> FAILResult:
-    """Train one ALICE-Cov-FAIL policy per seed (iterative, Algorithm 1 with Loss 3); never queries
-    an expert. Next states from the expert's states are computed once per fit."""
-    return run_members(_cov_fail_iterative, demo_sets, env_id, space, cfg, seeds, init, env_kwargs, progress, log_dir,
+    """Train one ALICE-Cov-FAIL policy per seed (iterative, Algorithm 1 with Loss 3, or forward: one
+    policy per step); never queries an expert. Next states from the expert's states are computed once."""
+    driver = _cov_fail_forward if cfg.variant == "forward" else _cov_fail_iterative
+    return run_members(driver, demo_sets, env_id, space, cfg, seeds, init, env_kwargs, progress, log_dir,
                        "alice-cov-fail")
 
 
@@ -96,6 +109,7 @@ class _ExpertSide:
     member: Member
     states: np.ndarray  # (n, ds)
     ratio_x: np.ndarray  # (n, d) ratio inputs of the expert rows
+    t: np.ndarray  # (n,) the time step of each expert row
     learner_x: list[np.ndarray] = field(default_factory=list)  # per iteration: the roll-outs' ratio inputs
     w: np.ndarray | None = None  # the latest ratio weights on the expert rows
     ess_fraction: list[float] = field(default_factory=list)  # per iteration
@@ -156,7 +170,7 @@ def _expert_rows(demo_sets: Sequence[list[Trajectory]], members: Sequence[Member
         tx = flatten(trajs, history=pcfg.history)
         assert tx.states is not None
         xs.append(member_features(tx.obs, tx.prev_acts, pcfg, space, mem.start))
-        experts.append(_ExpertSide(mem, tx.states, ratio_inputs(tx.obs, tx.states, tx.t, cfg, pcfg, space)))
+        experts.append(_ExpertSide(mem, tx.states, ratio_inputs(tx.obs, tx.states, tx.t, cfg, pcfg, space), tx.t))
         if space.discrete:
             z = kernel_next(mem.sim.enumerate(tx.states), cfg.kernel_input)
             zs.append(z)
@@ -175,6 +189,126 @@ def _weights(experts: Sequence[_ExpertSide], rows: Rows) -> torch.Tensor:
     for m, ex in enumerate(experts):
         W[m, : rows.n[m]] = ex.w
     return torch.from_numpy(W)
+
+
+# ----------------------------------------------------------------------------------------------
+# forward: one policy per step, ratio-weighted per-state IPM on the expert rows of step t's window
+
+
+@dataclass
+class _Lane:
+    """One member of forward ALICE-Cov-FAIL: its expert side, its roll-ins (advanced in lock-step by
+    π_0 … π_{t−1}), the ratio inputs of the roll-in states of every step so far, and the evidence."""
+
+    expert: _ExpertSide
+    rollins: RollIns
+    seen: list[np.ndarray] = field(default_factory=list)  # per step: ratio inputs of the live roll-in states
+    ess_fraction: list[float] = field(default_factory=list)  # per reweighted step
+    uniform: int = 0  # steps with too few roll-in states in the window: uniform weights
+    kept: int = 0  # steps with no expert rows in the window: π_{t−1} kept
+
+    def step_weights(self, t: int, model: EnsembleMLP, rows: np.ndarray, cfg: CovFAILConfig, pcfg: PolicyConfig,
+                space: Space) -> np.ndarray:
+        """Step t's weights r̂(s*, τ)**α on its expert ``rows`` (window t ± w): one ratio with the step τ
+        as a feature, between the roll-in states of τ ∈ [t − w, t] (π_0 … π_{τ−1}), τ ∈ (t, t + w]
+        (continued by π_{t−1}, as ALICE-Cov forward rolls in steps not trained yet) and the rows."""
+        ro, w = self.rollins, cfg.window
+        self.seen.append(self._inputs(ro, np.flatnonzero(ro.alive), t, cfg, pcfg, space))
+        if len(rows) == 0:
+            self.kept += 1
+            return np.zeros(0)
+        lx = [(x, t - k) for k, x in enumerate(reversed(self.seen[max(0, t - w):]))]
+        lx += _lookahead(ro, model, self.expert.member.index, w, t, cfg, pcfg, space)
+        if sum(len(x) for x, _ in lx) < max(cfg.min_learner, 1) or len(rows) < 2:
+            self.uniform += 1
+            return np.ones(len(rows))
+        span = float(2 * w + 1)
+        lxt = np.concatenate([np.concatenate([x, np.full((len(x), 1), (tau - t + w) / span)], 1) for x, tau in lx if len(x)])
+        ext = np.concatenate([self.expert.ratio_x[rows], ((self.expert.t[rows] - t + w) / span)[:, None]], 1)
+        wt, _, st = cov_weights(lxt, ext, cfg, seed=streams.reset_seed(self.expert.member.seed, "cov-ratio", 1, t))
+        self.ess_fraction.append(st.ess_fraction)
+        return wt
+
+    @staticmethod
+    def _inputs(ro: RollIns, live: np.ndarray, t: int, cfg: CovFAILConfig, pcfg: PolicyConfig,
+                space: Space) -> np.ndarray:
+        return ratio_inputs(ro.obs[live], ro.states[live], np.full(len(live), t), cfg, pcfg, space)
+
+    def info(self) -> dict[str, Any]:
+        ess = self.ess_fraction
+        return {"ess_fraction": float(np.mean(ess)) if ess else None, "ess_fraction_min": float(np.min(ess)) if ess else None,
+                "uniform_steps": self.uniform, "kept_steps": self.kept}
+
+
+def _lookahead(ro: RollIns, model: EnsembleMLP, m: int, steps: int, t: int, cfg: CovFAILConfig, pcfg: PolicyConfig,
+               space: Space) -> list[tuple[np.ndarray, int]]:
+    """Ratio inputs of the roll-in states at t + 1 … t + ``steps``, continuing copies of the live roll-ins
+    by member ``m``'s current policy (π_{t−1}) through the one-step simulator."""
+    ahead = RollIns(ro.member, ro.states.copy(), ro.obs.copy(), ro.prev.copy(), ro.alive.copy())
+    out: list[tuple[np.ndarray, int]] = []
+    for k in range(1, steps + 1):
+        live = np.flatnonzero(ahead.alive)
+        if not len(live):
+            break
+        x = member_features(ahead.obs[live], ahead.prev[live], pcfg, space, ro.member.start)
+        with torch.no_grad():
+            act = model.member_forward(m, torch.from_numpy(x))
+        ahead.advance(act, None, live, pcfg, space)
+        live = np.flatnonzero(ahead.alive)
+        out.append((_Lane._inputs(ahead, live, t + k, cfg, pcfg, space), t + k))
+    return out
+
+
+def _step_rows(rows: Rows, sel: Sequence[np.ndarray], w: Sequence[np.ndarray], space: Space) -> Rows:
+    """The expert rows ``sel[m]`` of every member (step t's window) with their weights, padded."""
+
+    def take(x: torch.Tensor) -> torch.Tensor:
+        return pad([x[m, torch.from_numpy(i)].numpy() for m, i in enumerate(sel)], x.dtype)
+
+    assert rows.target is not None
+    return Rows(x=take(rows.x), z=take(rows.z) if space.discrete else torch.zeros(0), n=np.array([len(i) for i in sel]),
+                target=take(rows.target), w=pad([np.asarray(x, dtype=np.float32) for x in w]))
+
+
+def _cov_fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: CovFAILConfig,
+                      seeds: list[int], start: list[LearnerPolicy], pcfg: PolicyConfig,
+                      env_kwargs: dict[str, Any] | None, progress: bool) -> FAILResult:
+    """Forward ALICE-Cov-FAIL: π_t fitted on the ratio-weighted per-state IPM of the expert rows of
+    steps t ± w, warm-started from π_{t−1}; roll-ins advance by π_t's greedy (mean) action."""
+    horizon, fmap, members = setup(demo_sets, env_id, space, cfg, seeds, start, env_kwargs, stream=4)
+    rngs = [m.rng for m in members]
+    demo = DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
+    rows, experts = _expert_rows(demo_sets, members, cfg, pcfg, space)
+    objective = PerState(fmap, cfg.objective, cfg.ratio_clip)
+    model = ensemble(start)
+    lanes = [_Lane(ex, RollIns.reset(ex.member, cfg.episodes, pcfg.history, space)) for ex in experts]
+    per_t: list[dict[str, Any]] = []
+    bar = tqdm(total=horizon, desc="alice-cov-fail forward", disable=not progress, leave=False)
+    for t in range(horizon):
+        sel = [np.flatnonzero(np.abs(ln.expert.t - t) <= cfg.window) for ln in lanes]
+        alive = [int(ln.rollins.alive.sum()) for ln in lanes]
+        w = [ln.step_weights(t, model, ii, cfg, pcfg, space) for ln, ii in zip(lanes, sel)]
+        step = _step_rows(rows, sel, w, space)
+        if not space.discrete:
+            step = sample_actions(model, step, [ln.expert.states[ii] for ln, ii in zip(lanes, sel)],
+                                  [m.sim for m in members], cfg.action_samples, rngs, pcfg, space, cfg.kernel_input)
+        _, loss, div, _ = fit_fail(model, step, objective, cfg, cfg.steps_per_t, pcfg, space, rngs, demo=demo)
+        for m, ln in enumerate(lanes):
+            ro = ln.rollins
+            ro.snaps.append(model.member_state(m))
+            ro.div.append(div[m])
+            live = np.flatnonzero(ro.alive)
+            if len(live):
+                x = member_features(ro.obs[live], ro.prev[live], pcfg, space, ro.member.start)
+                with torch.no_grad():
+                    ro.advance(model.member_forward(m, torch.from_numpy(x)), None, live, pcfg, space)
+        per_t.append({"t": t, "alive_mean": float(np.mean(alive)), "losses/surrogate": float(np.mean(loss)),
+                      "losses/cov_fail_ipm": float(np.mean(div))})
+        bar.update(1)
+    bar.close()
+    done = [ln.rollins.policy(pcfg, space, fmap, "alice-cov-fail", **ln.info()) for ln in lanes]
+    close(members)
+    return FAILResult([p for p, _ in done], [info for _, info in done], per_t, start)
 
 
 @algorithm("alice-cov-fail", config=CovFAILConfig, needs={"demos", "sim_state"}, no_state_hint=NO_STATE_HINT)

@@ -1,5 +1,5 @@
 """ALICE-FAIL (Loss 2): match the learner's next-state distribution through the simulator to the
-expert's, from a BC start, with a closed-form MMD adversary (DESIGN.md A.4). Never queries the
+expert's, from a BC start, with a closed-form MMD adversary (the paper's section 4; docs/alice-fail.md). Never queries the
 expert; needs simulator states in the demonstrations.
 
     d_t(π) = MMD( E_{s~ρ_t} Σ_a π(a|s) δ_{s'_a},  ρ*_{t+1} )   learner roll-in states s_t vs the
@@ -30,17 +30,25 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from alice_il import seeds as streams
-from alice_il.algorithms.alice.fail_loss import Pooled, Rows, bucket, expert_embeddings, kernel_next
+from alice_il.algorithms.alice.fail_loss import (
+    Pooled,
+    Rows,
+    bucket,
+    expert_embeddings,
+    kernel_next,
+    next_pairs,
+)
 from alice_il.algorithms.alice.fail_rows import (
     NO_STATE_HINT,
     DemoRows,
     FAILResult,
     Member,
+    RollIns,
     close,
     ensemble,
     fit_fail,
     member_features,
+    next_features,
     pad,
     refit_members,
     run_members,
@@ -57,14 +65,13 @@ from alice_il.algorithms.alice.ratio import trajectory_rows
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.bc import BCConfig
 from alice_il.algorithms.iterates import run_iterates
-from alice_il.envs import Space, get_state
-from alice_il.policies import EnsembleMLP, LearnerPolicy, PolicyConfig
-from alice_il.policies.heads import greedy
-from alice_il.policies.nonstationary import TimeIndexedPolicy
+from alice_il.envs import Space
+from alice_il.policies import LearnerPolicy, PolicyConfig
 from alice_il.types import Trajectory, previous_actions
 
 VARIANTS = ("iterative", "forward")
-OBJECTIVES = ("mmd2", "mmd")
+OBJECTIVES = ("mmd", "mmd2")
+ADVERSARIES = ("state", "state-action")
 KERNEL_INPUTS = ("state", "obs")
 FAIL_SELECTIONS = ("mmd", "last")
 
@@ -99,8 +106,11 @@ class FAILConfig:
     """Standardise kernel inputs per dimension by the expert's next states before the kernel."""
     adversary_every: int = 1
     """Recompute the witness every K updates (1: on each minibatch; K > 1: on all rows, held K updates)."""
-    objective: str = "mmd2"
-    """mmd2 (squared MMD, variational form) | mmd (unit-ball witness, the IPM itself)."""
+    objective: str = "mmd"
+    """mmd (unit-ball witness: the IPM itself, the paper's) | mmd2 (squared MMD, variational form)."""
+    adversary: str = "state"
+    """What the adversary sees: state (f(s'), the paper's) | state-action (f(s', a'), a' the policy's
+    next action, the paper's footnote; iterative ALICE-FAIL, discrete actions)."""
     kernel_input: str = "state"
     """What the adversary sees of a next state: state (simulator state) | obs (the env's observation)."""
     action_samples: int = 8
@@ -124,8 +134,11 @@ class FAILConfig:
 
         for name, value, allowed in (("variant", self.variant, VARIANTS), ("objective", self.objective, OBJECTIVES),
                                      ("features", self.features, FEATURES), ("kernel_input", self.kernel_input, KERNEL_INPUTS),
-                                     ("selection", self.selection, FAIL_SELECTIONS)):
+                                     ("selection", self.selection, FAIL_SELECTIONS), ("adversary", self.adversary, ADVERSARIES)):
             check_choice(name, value, allowed)
+        if self.adversary == "state-action" and self.variant != "iterative":
+            raise ValueError("adversary='state-action' needs a stationary policy (the learner's next action comes from "
+                             "the same π): use variant='iterative', or adversary='state' with variant='forward'")
         for key, number, lo, hi in (("iterations", self.iterations, 0, 1000), ("episodes", self.episodes, 1, 100_000),
                                     ("steps", self.steps, 0, 100_000_000), ("steps_per_t", self.steps_per_t, 1, 100_000_000),
                                     ("batch_size", self.batch_size, 2, 1_000_000), ("time_buckets", self.time_buckets, 1, 100_000),
@@ -156,6 +169,9 @@ def train_alice_fail(
 ) -> FAILResult:
     """Train one ALICE-FAIL policy per seed from ``demo_sets[i]`` (with simulator states) and the
     simulator ``env_id``; starts from BC (or ``init``) and never queries an expert."""
+    if cfg.adversary == "state-action" and not space.discrete:
+        raise ValueError("adversary='state-action' is implemented for discrete actions (iterative ALICE-FAIL "
+                         "enumerates a and a'); use adversary='state' for continuous actions")
     driver = _fail_forward if cfg.variant == "forward" else _fail_iterative
     return run_members(driver, demo_sets, env_id, space, cfg, seeds, init, env_kwargs, progress, log_dir, "alice-fail")
 
@@ -170,9 +186,7 @@ def _fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, space: S
     """Iterative ALICE-FAIL on one batch of members."""
     t0 = time.perf_counter()
     horizon, fmap, members = setup(demo_sets, env_id, space, cfg, seeds, start, env_kwargs, stream=1)
-    mu_e, has_e, joint_e = expert_embeddings(fmap, [m.expert_z for m in members], [m.expert_t for m in members],
-                                             horizon, cfg.time_buckets)
-    objective = Pooled(fmap, mu_e, has_e, cfg.objective, cfg.ratio_clip)
+    objective, joint_e = _expert_side(demo_sets, fmap, members, horizon, cfg, space)
     demo = DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     model = ensemble(start)
     history: list[dict[str, Any]] = []
@@ -197,86 +211,51 @@ def _fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, space: S
     return FAILResult(out, infos, history, start)
 
 
+def _expert_side(demo_sets: Sequence[list[Trajectory]], fmap: FeatureMap, members: Sequence[Member], horizon: int,
+                 cfg: FAILConfig, space: Space) -> tuple[Pooled, torch.Tensor]:
+    """Loss 2 with the expert's exact bucket embeddings — of its next states or, with the state–action
+    adversary, of its consecutive (next state, next action) pairs — and the expert's joint (bucket,
+    next state) embeddings that the on-policy MMD² of an iterate is measured against."""
+    mu_e, has_e, joint_e = expert_embeddings(fmap, [m.expert_z for m in members], [m.expert_t for m in members],
+                                             horizon, cfg.time_buckets)
+    if cfg.adversary == "state-action":
+        pairs = [next_pairs(trajs, cfg.kernel_input) for trajs in demo_sets]
+        mu_e, has_e, _ = expert_embeddings(fmap, [z for z, _, _ in pairs], [t for _, _, t in pairs], horizon,
+                                           cfg.time_buckets, [a for _, a, _ in pairs], space.n_actions)
+    return Pooled(fmap, mu_e, has_e, cfg.objective, cfg.ratio_clip), joint_e
+
+
 def _aggregate(mem: Member, trajs: list[Trajectory], horizon: int, cfg: FAILConfig, pcfg: PolicyConfig,
                space: Space) -> None:
     """Add a roll-out's states to the member's D: policy inputs, simulator states (to resample
-    continuous actions), time buckets and, discrete, the next states under every action."""
+    continuous actions), time buckets and, discrete, the next states under every action (with the
+    state–action adversary also the policy's inputs there)."""
     obs, states, t = trajectory_rows(trajs)
     assert states is not None
     prev = np.concatenate([previous_actions(tr.acts, pcfg.history) for tr in trajs])
     mem.aggregate(x=member_features(obs, prev, pcfg, space, mem.start), states=states,
                   g=bucket(t, horizon, cfg.time_buckets))
     if space.discrete:
-        mem.aggregate(z=kernel_next(mem.sim.enumerate(states), cfg.kernel_input))
+        nx = mem.sim.enumerate(states)
+        mem.aggregate(z=kernel_next(nx, cfg.kernel_input))
+        if cfg.adversary == "state-action":
+            xn, live = next_features(nx, prev, pcfg, space, mem.start)
+            mem.aggregate(xn=xn, live=live)
 
 
 def _aggregated_rows(members: Sequence[Member], space: Space) -> Rows:
     """Every member's D as padded rows (continuous: the actions are drawn next)."""
+    pairs = "xn" in members[0].data
     return Rows(x=pad([m.aggregated("x") for m in members]),
                 z=pad([m.aggregated("z") for m in members]) if space.discrete else torch.zeros(0),
                 n=np.array([len(m.aggregated("states")) for m in members]),
-                g=pad([m.aggregated("g") for m in members], torch.int64))
+                g=pad([m.aggregated("g") for m in members], torch.int64),
+                xn=pad([m.aggregated("xn") for m in members]) if pairs else None,
+                live=pad([m.aggregated("live") for m in members]) if pairs else None)
 
 
 # ----------------------------------------------------------------------------------------------
 # forward: one policy per step, roll-ins advanced in lock-step through the one-step simulators
-
-
-@dataclass
-class _RollIns:
-    """One member's forward roll-in episodes (advanced in lock-step through its one-step simulator)
-    and the per-step policies fitted so far."""
-
-    member: Member
-    states: np.ndarray  # (E, ds) simulator states
-    obs: np.ndarray  # (E, *O)
-    prev: np.ndarray  # (E, k, *A) previous actions, newest first
-    alive: np.ndarray  # (E,) not terminated yet
-    snaps: list[dict[str, torch.Tensor]] = field(default_factory=list)  # π_0 … π_t
-    div: list[float] = field(default_factory=list)  # per step: the fit's divergence estimate
-
-    @classmethod
-    def reset(cls, mem: Member, episodes: int, history: int, space: Space) -> _RollIns:
-        ss, oo = [], []
-        for e in range(episodes):
-            o, _ = mem.sim.env.reset(seed=streams.reset_seed(mem.seed, "fail-rollin") + e)
-            ss.append(get_state(mem.sim.env))
-            oo.append(np.asarray(o, dtype=np.float32))
-        prev = np.zeros((episodes, history, *space.act_shape), dtype=np.int64 if space.discrete else np.float32)
-        return cls(mem, np.stack(ss), np.stack(oo), prev, np.ones(episodes, dtype=bool))
-
-    def advance(self, out: torch.Tensor, nx: Next | None, live: np.ndarray, pcfg: PolicyConfig, space: Space) -> None:
-        """Step the ``live`` roll-ins by π_t's greedy (or mean) action, from π_t's outputs ``out``
-        (discrete: through their enumerated next states ``nx``)."""
-        a = greedy(out, pcfg, space)
-        if space.discrete:
-            assert nx is not None
-            pick = np.arange(len(live))
-            new_s, new_o, term = nx.states[pick, a], nx.obs[pick, a], nx.terminated[pick, a]
-            a_exec = a
-        else:
-            a_exec = np.clip(a, space.low, space.high).astype(np.float32)
-            nx = self.member.sim.step(self.states[live], a_exec[:, None])
-            new_s, new_o, term = nx.states[:, 0], nx.obs[:, 0], nx.terminated[:, 0]
-        self.states[live], self.obs[live] = new_s, new_o
-        if pcfg.history:
-            self.prev[live] = np.concatenate([a_exec.reshape(len(live), 1, *space.act_shape), self.prev[live, :-1]], axis=1)
-        self.alive[live] &= ~term
-
-    def policy(self, pcfg: PolicyConfig, space: Space, fmap: FeatureMap) -> tuple[TimeIndexedPolicy, dict[str, Any]]:
-        """π_0 … π_{T−1} as one time-indexed policy (the BC start if no step was fitted), and its row info."""
-        mem, T = self.member, len(self.snaps)
-        model = EnsembleMLP.from_members(self.snaps or [mem.start.model.member_state(0)], mem.start.model.sizes,
-                                         pcfg.activation)
-        reps = max(T, 1)
-        pol = TimeIndexedPolicy(pcfg, space, np.repeat(mem.start.mean[None], reps, 0), np.repeat(mem.start.std[None], reps, 0),
-                                model)
-        dv = np.array(self.div) if self.div else np.zeros(0)
-        info = {"expert_queries": 0, "variant": "forward", "horizon_trained": T, "loss": float(dv.mean()) if len(dv) else None,
-                "rollins_alive_at_end": int(self.alive.sum()), "sim_steps": mem.sim.steps, "sim_cache_hits": mem.sim.hits,
-                "bandwidth": float(fmap.bandwidth[mem.index])}
-        pol.info.update({"algo": "alice-fail", "seed": mem.seed, **info})
-        return pol, info
 
 
 def _fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FAILConfig,
@@ -287,7 +266,7 @@ def _fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Spa
     rngs = [m.rng for m in members]
     demo = DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     model = ensemble(start)
-    lanes = [_RollIns.reset(mem, cfg.episodes, pcfg.history, space) for mem in members]
+    lanes = [RollIns.reset(mem, cfg.episodes, pcfg.history, space) for mem in members]
     per_t: list[dict[str, Any]] = []
     bar = tqdm(total=horizon, desc="alice-fail forward", disable=not progress, leave=False)
     for t in range(horizon):
@@ -315,12 +294,12 @@ def _fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Spa
                       "losses/fail_mmd2": float(np.mean(div))})
         bar.update(1)
     bar.close()
-    done = [ln.policy(pcfg, space, fmap) for ln in lanes]
+    done = [ln.policy(pcfg, space, fmap, "alice-fail") for ln in lanes]
     close(members)
     return FAILResult([p for p, _ in done], [info for _, info in done], per_t, start)
 
 
-def _step_rows(lanes: Sequence[_RollIns], live: Sequence[np.ndarray], cfg: FAILConfig, pcfg: PolicyConfig,
+def _step_rows(lanes: Sequence[RollIns], live: Sequence[np.ndarray], cfg: FAILConfig, pcfg: PolicyConfig,
                space: Space) -> tuple[Rows, list[Next | None]]:
     """The live roll-in states at t as padded rows (discrete: with the next states under every action)."""
     xs, zs, nxs = [], [], []

@@ -1,5 +1,5 @@
 """The FAIL objectives: what the adversary sees, the learner's next-state embedding, the payoffs
-and their closed-form witnesses (ALICE-FAIL's Loss 2 and ALICE-Cov-FAIL's Loss 3, DESIGN.md A.4).
+and their closed-form witnesses (ALICE-FAIL's Loss 2 and ALICE-Cov-FAIL's Loss 3).
 
 **Adversary** (``alice.mmd``): F = unit ball of an RBF-kernel RKHS via random Fourier features
 (or linear features), fixed per fit (standardisation and median-heuristic bandwidth from the
@@ -92,7 +92,9 @@ class Rows(NamedTuple):
     ``z`` are the kernel inputs of the rows' next states: (S, N, A, dz) for every discrete action
     or (S, N, K, dz) for K sampled continuous actions (``acts`` (S, N, K, d), ``logp_old`` (S, N, K)).
     ``g`` (S, N): time bucket (Loss 2); ``target`` (S, N, dz): next state under the expert's label
-    and ``w`` (S, N): density-ratio weights (Loss 3).
+    and ``w`` (S, N): density-ratio weights (Loss 3). The state–action adversary (discrete) adds
+    ``xn`` (S, N, A, F): the policy's inputs at every action's next observation, and ``live``
+    (S, N, A): 1 where that next state did not terminate (a next action follows it).
     """
 
     x: torch.Tensor
@@ -103,6 +105,8 @@ class Rows(NamedTuple):
     w: torch.Tensor | None = None
     acts: torch.Tensor | None = None
     logp_old: torch.Tensor | None = None
+    xn: torch.Tensor | None = None
+    live: torch.Tensor | None = None
 
 
 def gather(t: torch.Tensor | None, idx: torch.Tensor) -> torch.Tensor | None:
@@ -135,16 +139,42 @@ def over_all_rows(rows: Rows, fn: Callable[[Rows], torch.Tensor], chunk: int = 4
 
 class Embedding(NamedTuple):
     phi: torch.Tensor  # (S, B, k, D) features of the candidate next states
-    emb: torch.Tensor  # (S, B, D) the learner's next-state embedding (detached)
+    emb: torch.Tensor  # (S, B, D) the learner's next-state embedding (detached); state–action: (S, B, A·D)
     probs: torch.Tensor | None  # (S, B, A) π(a|s) (discrete; differentiable)
     ratio: torch.Tensor | None  # (S, B, K) π_θ / π_old (continuous; differentiable)
+    next_probs: torch.Tensor | None = None  # (S, B, A, A) π(a'|s'_a) · live (state–action; differentiable)
 
 
-def embed(out: torch.Tensor, b: Rows, fmap: FeatureMap, pcfg: PolicyConfig, space: Space) -> Embedding:
-    """e(s) = Σ_a π(a|s) φ(s'_a) (discrete, exact) or the self-normalised IS estimate (continuous)."""
+def pair_features(phi: torch.Tensor, a_probs: torch.Tensor) -> torch.Tensor:
+    """Product-kernel features of (next state, next action): φ(s', a') = e_{a'} ⊗ φ(s'), averaged over
+    a' ~ ``a_probs``: (..., D), (..., A) -> (..., A·D), block a' = a_probs[a'] φ(s'). With one-hot
+    ``a_probs`` this is the feature map of k((s, a), (s̃, ã)) = k(s, s̃) · 1[a = ã]."""
+    return (a_probs.unsqueeze(-1) * phi.unsqueeze(-2)).flatten(-2)
+
+
+def _pair_embedding(p: torch.Tensor, q: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+    """e(s) = Σ_a π(a|s) Σ_a' π(a'|s'_a) φ(s'_a, a') from p (S, B, A), q (S, B, A, A), phi (S, B, A, D),
+    summed over a in a fixed order (element-wise ops only: the same numbers whatever S and B)."""
+    emb = p[..., 0, None] * pair_features(phi[..., 0, :], q[..., 0, :])
+    for a in range(1, p.shape[-1]):
+        emb = emb + p[..., a, None] * pair_features(phi[..., a, :], q[..., a, :])
+    return emb
+
+
+def embed(out: torch.Tensor, b: Rows, fmap: FeatureMap, pcfg: PolicyConfig, space: Space,
+          out_next: torch.Tensor | None = None) -> Embedding:
+    """e(s) = Σ_a π(a|s) φ(s'_a) (discrete, exact) or the self-normalised IS estimate (continuous).
+
+    With ``out_next`` (S, B, A, A): the policy's outputs at every action's next observation (the
+    state–action adversary, discrete), e(s) = Σ_a π(a|s) Σ_a' π(a'|s'_a) φ(s'_a, a') (exact; a next
+    state that terminated carries no next action)."""
     phi = fmap(b.z)
     if space.discrete:
         p = torch.softmax(out, dim=-1)
+        if out_next is not None:
+            assert b.live is not None
+            q = torch.softmax(out_next, dim=-1) * b.live.unsqueeze(-1)
+            return Embedding(phi, _pair_embedding(p.detach(), q.detach(), phi), p, None, q)
         emb = torch.bmm(p.detach().reshape(-1, 1, p.shape[-1]), phi.reshape(-1, *phi.shape[-2:])).reshape(*p.shape[:2], -1)
         return Embedding(phi, emb, p, None)
     assert b.acts is not None and b.logp_old is not None
@@ -157,7 +187,14 @@ def embed(out: torch.Tensor, b: Rows, fmap: FeatureMap, pcfg: PolicyConfig, spac
 def _payoff(e: Embedding, f: torch.Tensor, clip: float) -> torch.Tensor:
     """(S, B) surrogate whose gradient is ∇⟨f, e(s)⟩ for fixed witnesses f (S, B, D) [or (S, B, K, D)].
 
-    Discrete: Σ_a π(a|s) f(s'_a), exact. Continuous: the score-function estimator below."""
+    Discrete: Σ_a π(a|s) f(s'_a), exact; state–action: Σ_a π(a|s) Σ_a' π(a'|s'_a) f(s'_a, a'), exact,
+    differentiable through both π(a|s) and π(a'|s'_a). Continuous: the score-function estimator below."""
+    if e.next_probs is not None:
+        assert e.probs is not None
+        S, B, A, D = e.phi.shape
+        fa = f.reshape(S * B, -1, D).transpose(1, 2)  # (SB, D, A'): block a' of f
+        v = torch.bmm(e.phi.reshape(S * B, A, D), fa).reshape(S, B, A, -1)  # f(s'_a, a')
+        return (e.probs * (e.next_probs * v).sum(-1)).sum(-1)
     if e.probs is not None:
         S, B, A, D = e.phi.shape
         v = torch.bmm(e.phi.reshape(S * B, A, D), f.reshape(S * B, D, 1)).reshape(S, B, A)  # f(s'_a)
@@ -342,13 +379,29 @@ def _group_means(phi: torch.Tensor, g: np.ndarray, n_groups: int) -> tuple[torch
     return sums / cnt.clamp_min(1).unsqueeze(-1), cnt
 
 
+def next_pairs(trajs: Sequence[Trajectory], kernel_input: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The expert's consecutive (next state, next action) pairs: kernel inputs of s*_{t+1} (n, dz), the
+    label a*_{t+1} (the expert's intended action there) and t, for every t with a label at t + 1."""
+    z, t = next_inputs(trajs, kernel_input)
+    last = np.cumsum([len(tr) for tr in trajs]) - 1  # transition into the final state: no next action
+    keep = np.ones(len(t), dtype=bool)
+    keep[last] = False
+    a = np.concatenate([tr.labels[1:] for tr in trajs]).astype(np.int64)
+    return z[keep], a, t[keep]
+
+
 def expert_embeddings(fmap: FeatureMap, expert_z: Sequence[np.ndarray], expert_t: Sequence[np.ndarray], horizon: int,
-                      n_buckets: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                      n_buckets: int, expert_a: Sequence[np.ndarray] | None = None,
+                      n_actions: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per member: exact bucket embeddings μ_E,b (S, G, D), which buckets have rows (S, G), and the
-    joint embeddings p_E(b) μ_E,b used by the on-policy MMD (S, G, D)."""
+    joint embeddings p_E(b) μ_E,b used by the on-policy MMD (S, G, D). With ``expert_a`` (the next
+    actions of the pairs, ``next_pairs``) the features are the state–action ones, φ(s', a') (D·A)."""
     mus, has, joint = [], [], []
     for s, (z, t) in enumerate(zip(expert_z, expert_t)):
         phi = fmap(torch.from_numpy(z).expand(len(fmap.mean), -1, -1))[s]
+        if expert_a is not None:
+            onehot = torch.nn.functional.one_hot(torch.from_numpy(expert_a[s]), n_actions).to(phi.dtype)
+            phi = pair_features(phi, onehot)
         mu, cnt = _group_means(phi, bucket(t, horizon, n_buckets), n_buckets)
         mus.append(mu)
         has.append(cnt > 0)

@@ -32,6 +32,7 @@ import torch
 
 from alice_il import seeds as streams
 from alice_il.algorithms.alice.fail_loss import (
+    Embedding,
     Objective,
     Rows,
     approx_kl,
@@ -43,13 +44,13 @@ from alice_il.algorithms.alice.fail_loss import (
     over_all_rows,
 )
 from alice_il.algorithms.alice.mmd import FeatureMap, make_feature_map
-from alice_il.algorithms.alice.nextstate import OneStep, require_states
+from alice_il.algorithms.alice.nextstate import Next, OneStep, require_states
 from alice_il.algorithms.api import Trained, TrainInputs, TrainResult
 from alice_il.algorithms.bc import train_bc
 from alice_il.algorithms.fit import FastAdamW, _write_csv
 from alice_il.algorithms.iterates import select_iterate
 from alice_il.data import rollout
-from alice_il.envs import Space
+from alice_il.envs import Space, get_state
 from alice_il.policies import (
     EnsembleMLP,
     LearnerPolicy,
@@ -59,7 +60,8 @@ from alice_il.policies import (
     imitation_loss,
     new_policies,
 )
-from alice_il.policies.heads import sample
+from alice_il.policies.heads import greedy, sample
+from alice_il.policies.nonstationary import TimeIndexedPolicy
 from alice_il.types import Trajectory, flatten
 
 if TYPE_CHECKING:
@@ -160,6 +162,20 @@ def member_features(obs: np.ndarray, prev: np.ndarray, pcfg: PolicyConfig, space
     return ((features(obs, prev, pcfg, space) - p.mean) / p.std).astype(np.float32)
 
 
+def next_features(nx: Next, prev: np.ndarray, pcfg: PolicyConfig, space: Space,
+                  p: LearnerPolicy) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete, the state–action adversary: the policy's inputs at every action's next observation
+    (n, A, F), normalised by the member's BC start (``prev`` (n, k): the previous actions at s; at
+    s'_a they are a followed by the k − 1 newest of them), and (n, A) 1 where s'_a did not terminate."""
+    n, A = nx.terminated.shape
+    acts = np.broadcast_to(np.arange(A, dtype=np.int64)[None, :, None], (n, A, 1))
+    prev_next = np.concatenate([acts, np.broadcast_to(prev[:, None, : max(pcfg.history - 1, 0)],
+                                                      (n, A, max(pcfg.history - 1, 0)))], axis=2)[..., : pcfg.history]
+    obs = nx.obs.reshape(n * A, *nx.obs.shape[2:])
+    x = member_features(obs, prev_next.reshape(n * A, pcfg.history), pcfg, space, p)
+    return x.reshape(n, A, -1), (~nx.terminated).astype(np.float32)
+
+
 def sample_actions(model: EnsembleMLP, rows: Rows, states: Sequence[np.ndarray], sims: Sequence[OneStep], K: int,
                    rngs: Sequence[np.random.Generator], pcfg: PolicyConfig, space: Space, kernel_input: str) -> Rows:
     """Continuous actions: draw K actions per row from the current policy and step the simulator."""
@@ -207,6 +223,16 @@ class DemoRows:
 # the training step
 
 
+def model_embed(model: EnsembleMLP, b: Rows, fmap: FeatureMap, pcfg: PolicyConfig, space: Space) -> Embedding:
+    """The learner's embedding of minibatch ``b`` under ``model`` (with the state–action adversary's
+    rows, ``b.xn``: also the policy at every action's next observation)."""
+    out_next = None
+    if b.xn is not None:
+        S, B, A, F = b.xn.shape
+        out_next = model(b.xn.reshape(S, B * A, F)).reshape(S, B, A, -1)
+    return embed(model(b.x), b, fmap, pcfg, space, out_next)
+
+
 def fit_fail(
     model: EnsembleMLP, rows: Rows, objective: Objective, cfg: FAILConfig, steps: int, pcfg: PolicyConfig,
     space: Space, rngs: Sequence[np.random.Generator], *, demo: DemoRows | None = None,
@@ -229,11 +255,11 @@ def fit_fail(
         if resample is not None and cfg.resample_every and step and step % cfg.resample_every == 0:
             rows = resample(rows)
         if cfg.adversary_every > 1 and step % cfg.adversary_every == 0:
-            emb = over_all_rows(rows, lambda b: embed(model(b.x), b, objective.fmap, pcfg, space).emb)
+            emb = over_all_rows(rows, lambda b: model_embed(model, b, objective.fmap, pcfg, space).emb)
             held = objective.held_witness(emb, rows)
         idx, valid = indices(rows.n, cfg.batch_size, rngs)
         b = batch(rows, idx)
-        e = embed(model(b.x), b, objective.fmap, pcfg, space)
+        e = model_embed(model, b, objective.fmap, pcfg, space)
         if cfg.target_kl > 0 and e.ratio is not None and approx_kl(e.ratio, valid).max() > cfg.target_kl:
             triggered += 1
             if resample is None:
@@ -282,6 +308,69 @@ def refit_members(model: EnsembleMLP, rows: Rows, states: Sequence[np.ndarray], 
         history[mem.index - len(members)].update({"losses/surrogate": float(loss[mem.index]),
                                                   div_key: float(div[mem.index]), "fail/kl_redraws": n_kl})
     return snapshot(model, pcfg, space, members)
+
+
+# ----------------------------------------------------------------------------------------------
+# forward roll-ins: advanced in lock-step through the one-step simulators
+
+
+@dataclass
+class RollIns:
+    """One member's forward roll-in episodes (advanced in lock-step through its one-step simulator)
+    and the per-step policies fitted so far."""
+
+    member: Member
+    states: np.ndarray  # (E, ds) simulator states
+    obs: np.ndarray  # (E, *O)
+    prev: np.ndarray  # (E, k, *A) previous actions, newest first
+    alive: np.ndarray  # (E,) not terminated yet
+    snaps: list[dict[str, torch.Tensor]] = field(default_factory=list)  # π_0 … π_t
+    div: list[float] = field(default_factory=list)  # per step: the fit's divergence estimate
+
+    @classmethod
+    def reset(cls, mem: Member, episodes: int, history: int, space: Space) -> RollIns:
+        ss, oo = [], []
+        for e in range(episodes):
+            o, _ = mem.sim.env.reset(seed=streams.reset_seed(mem.seed, "fail-rollin") + e)
+            ss.append(get_state(mem.sim.env))
+            oo.append(np.asarray(o, dtype=np.float32))
+        prev = np.zeros((episodes, history, *space.act_shape), dtype=np.int64 if space.discrete else np.float32)
+        return cls(mem, np.stack(ss), np.stack(oo), prev, np.ones(episodes, dtype=bool))
+
+    def advance(self, out: torch.Tensor, nx: Next | None, live: np.ndarray, pcfg: PolicyConfig, space: Space) -> None:
+        """Step the ``live`` roll-ins by π_t's greedy (or mean) action, from π_t's outputs ``out``
+        (through their enumerated next states ``nx`` if given, else one simulator step each)."""
+        a = greedy(out, pcfg, space)
+        if nx is not None:
+            assert space.discrete
+            pick = np.arange(len(live))
+            new_s, new_o, term = nx.states[pick, a], nx.obs[pick, a], nx.terminated[pick, a]
+            a_exec = a
+        else:
+            a_exec = a if space.discrete else np.clip(a, space.low, space.high).astype(np.float32)
+            nx = self.member.sim.step(self.states[live], a_exec[:, None])
+            new_s, new_o, term = nx.states[:, 0], nx.obs[:, 0], nx.terminated[:, 0]
+        self.states[live], self.obs[live] = new_s, new_o
+        if pcfg.history:
+            self.prev[live] = np.concatenate([a_exec.reshape(len(live), 1, *space.act_shape), self.prev[live, :-1]], axis=1)
+        self.alive[live] &= ~term
+
+    def policy(self, pcfg: PolicyConfig, space: Space, fmap: FeatureMap, algo: str,
+               **extra: Any) -> tuple[TimeIndexedPolicy, dict[str, Any]]:
+        """π_0 … π_{T−1} as one time-indexed policy (the BC start if no step was fitted), and its row
+        info (with ``extra`` fields)."""
+        mem, T = self.member, len(self.snaps)
+        model = EnsembleMLP.from_members(self.snaps or [mem.start.model.member_state(0)], mem.start.model.sizes,
+                                         pcfg.activation)
+        reps = max(T, 1)
+        pol = TimeIndexedPolicy(pcfg, space, np.repeat(mem.start.mean[None], reps, 0), np.repeat(mem.start.std[None], reps, 0),
+                                model)
+        dv = np.array(self.div) if self.div else np.zeros(0)
+        info = {"expert_queries": 0, "variant": "forward", "horizon_trained": T, "loss": float(dv.mean()) if len(dv) else None,
+                "rollins_alive_at_end": int(self.alive.sum()), "sim_steps": mem.sim.steps, "sim_cache_hits": mem.sim.hits,
+                "bandwidth": float(fmap.bandwidth[mem.index]), **extra}
+        pol.info.update({"algo": algo, "seed": mem.seed, **info})
+        return pol, info
 
 
 # ----------------------------------------------------------------------------------------------
