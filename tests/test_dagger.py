@@ -126,3 +126,31 @@ def test_runner_rejects_unknown_dagger_params():
                     expert="alice_il.experts.scripted:cartpole", max_steps=20)
     with pytest.raises(ConfigError, match="did you mean 'rounds'"):
         run_cell(cfg, [0], store=None, progress=False)
+
+
+def test_select_mismatch_returns_the_iterate_that_disagreed_least_with_the_expert(pd_expert):
+    """select="mismatch": every iterate (π̂ᴺ included) is rolled out; the returned one is the argmin of
+    its own actions' disagreement with the labels on its round's states; "last" trains the same
+    iterates and returns π̂ᴺ."""
+    seeds = [0, 1]
+    demos = [rollout("CartPole-v1", pd_expert, 2, seed=10 * (s + 1), max_steps=60) for s in seeds]
+    base = dict(rounds=2, episodes=2, beta="constant", beta_start=0.0,
+                bc=BCConfig(policy=PolicyConfig(hidden=(8,)), fit=FitConfig(steps=30, eval_every=10)))
+    kw = dict(env_kwargs={"max_episode_steps": 60}, progress=False)
+    last = train_dagger(demos, "CartPole-v1", SPACE, Counting(pd_expert), DaggerConfig(**base), seeds, **kw)
+    sel = train_dagger(demos, "CartPole-v1", SPACE, Counting(pd_expert), DaggerConfig(**base, select="mismatch"), seeds, **kw)
+    assert [h["round"] for h in last.history] == [1, 1, 2, 2]
+    assert [h["round"] for h in sel.history] == [1, 1, 2, 2, 3, 3]  # π̂ᴺ rolled out too, its queries counted
+    assert (sel.expert_queries > last.expert_queries).all()
+    obs = np.random.default_rng(0).normal(size=(64, 4)).astype(np.float32)
+    for m, s in enumerate(seeds):
+        scores = [h["charts/learner_disagreement"] for h in sel.history if h["seed"] == s]
+        # β = 0: the learner acted on every state, so its disagreement is the rollout's mismatch
+        assert scores == pytest.approx([h["charts/rollout_mismatch"] for h in sel.history if h["seed"] == s])
+        pick = int(np.argmin(scores))
+        assert sel.policies[m].info["selected_iterate"] == pick
+        assert last.policies[m].info["selected_iterate"] == 2
+        if pick == 2:
+            np.testing.assert_array_equal(sel.policies[m].act(obs, np.zeros((64, 0))), last.policies[m].act(obs, np.zeros((64, 0))))
+    with pytest.raises(ValueError, match="select"):
+        DaggerConfig(select="best").check()

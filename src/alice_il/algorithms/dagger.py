@@ -7,7 +7,8 @@
         the expert labels every visited state            (one expert query per state)
         D ← D ∪ those (state, label) rows                (aggregated in memory)
         π̂ⁱ ← fit on D (warm start from π̂ⁱ⁻¹, or from scratch)
-    return π̂ᴺ
+    return π̂ᴺ   (select="last"; select="mismatch": the iterate π̂ⁱ whose own actions disagreed least
+                 with the expert's labels on its round's states — π̂ᴺ is then rolled out too)
 
 Seeds train as one seed-batched fit per round (``fit_policies``); every member has its own
 aggregated dataset and validation split (whole trajectories; a new trajectory's split is drawn
@@ -32,7 +33,7 @@ from alice_il import seeds as streams
 from alice_il.algorithms.api import Trained, TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.bc import BCConfig
 from alice_il.algorithms.fit import fit_policies
-from alice_il.algorithms.iterates import run_iterates
+from alice_il.algorithms.iterates import run_iterates, select_iterate
 from alice_il.data import rollout
 from alice_il.envs import Space
 from alice_il.policies import LearnerPolicy, PolicyConfig, features
@@ -71,6 +72,7 @@ class ExponentialBeta:
 
 
 BETAS = ("constant", "linear", "exponential")
+DAGGER_SELECT = ("last", "mismatch")
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,11 @@ class DaggerConfig:
     """Retrain from the previous round's policy (True) or from scratch (False)."""
     round_steps: int | None = None
     """Gradient steps per retrain (None: the BC budget ``bc.fit.steps``)."""
+    select: str = "last"
+    """Which iterate is returned: last (π̂ᴺ, Ross et al.'s practice) | mismatch (the iterate whose own
+    actions disagreed least with the expert's labels on the states of its round's roll-outs — for
+    continuous actions the mean distance to the label; one more round of roll-outs for π̂ᴺ, counted
+    as expert queries)."""
     reference: bool = False
     """Marks this configuration as its setting's reference DAgger (the upper bound of "gap closed"
     in reports); no effect on training."""
@@ -110,6 +117,9 @@ class DaggerConfig:
         from alice_il.types import check_range
 
         self.schedule()
+        from alice_il.types import check_choice
+
+        check_choice("select", self.select, DAGGER_SELECT)
         check_range("beta_start", self.beta_start, 0, 1)
         check_range("beta_decay", self.beta_decay, 0, 1)
         check_range("rounds", self.rounds, 0, 1000, integer=True)
@@ -133,6 +143,8 @@ class MixturePolicy:
     history: int = field(init=False)
     rng: np.random.Generator = field(init=False)
     _last: tuple[np.ndarray, np.ndarray] | None = field(init=False, default=None)
+    disagreement: float = field(init=False, default=0.0)  # Σ over visited states of the learner's own action vs the label
+    visited: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         self.history = self.learner.history
@@ -142,6 +154,9 @@ class MixturePolicy:
         a = np.asarray(self.learner.act(obs, prev_actions, t))
         e = np.asarray(self.expert.label(obs))
         self._last = (obs, e)
+        gap = (a != e) if a.ndim == 1 else np.linalg.norm(a - e, axis=-1)
+        self.disagreement += float(np.sum(gap))
+        self.visited += len(obs)
         if self.beta <= 0:
             return a
         use = self.rng.random(len(obs)) < self.beta
@@ -211,12 +226,12 @@ def _pool(members: Sequence[_Member]) -> tuple[np.ndarray, np.ndarray, list[np.n
     return X, Y, tr, va
 
 
-def _round_row(r: int, mem: _Member, beta: float, trajs: list[Trajectory], space: Space) -> dict[str, Any]:
+def _round_row(r: int, mem: _Member, mix: MixturePolicy, trajs: list[Trajectory], space: Space) -> dict[str, Any]:
     """The history row of one member's round-``r`` roll-outs."""
     mismatch = float(np.mean(np.concatenate([t.acts != t.labels for t in trajs]))) if space.discrete else math.nan
-    return {"round": r, "seed": mem.seed, "beta": beta, "charts/rollout_return": float(np.mean([t.ret for t in trajs])),
-            "charts/rollout_mismatch": mismatch, "charts/dataset_rows": int(sum(len(x) for x in mem.x)),
-            "expert_queries": int(mem.queries)}
+    return {"round": r, "seed": mem.seed, "beta": mix.beta, "charts/rollout_return": float(np.mean([t.ret for t in trajs])),
+            "charts/rollout_mismatch": mismatch, "charts/learner_disagreement": mix.disagreement / max(mix.visited, 1),
+            "charts/dataset_rows": int(sum(len(x) for x in mem.x)), "expert_queries": int(mem.queries)}
 
 
 def train_dagger(
@@ -258,7 +273,7 @@ def train_dagger(
             mem.queries += n
             steps += n
             mem.add(trajs, r, pcfg, space, cfg.bc.val_fraction)
-            history.append(_round_row(r, mem, b, trajs, space))
+            history.append(_round_row(r, mem, mix, trajs, space))
         for h in history[-len(members):]:
             h.update({"time/rollout_s": time.perf_counter() - t_round, "time/fit_s": math.nan, "time/round_env_steps": steps})
 
@@ -271,10 +286,15 @@ def train_dagger(
         bar.update(1)
         return res.policies
 
-    policies = run_iterates(start.policies, cfg.rounds, roll_out, retrain, visit_last=False)[-1]
+    iterates = run_iterates(start.policies, cfg.rounds, roll_out, retrain, visit_last=cfg.select != "last")
     bar.close()
-    for mem, p in zip(members, policies):
-        p.info.update({"algo": "dagger", "expert_queries": int(mem.queries), "rounds": cfg.rounds})
+    policies = []
+    for m, mem in enumerate(members):
+        scores = [h["charts/learner_disagreement"] for h in history if h["seed"] == mem.seed]
+        pick = select_iterate(scores, "lowest") if cfg.select == "mismatch" else cfg.rounds
+        p = iterates[pick][m]
+        p.info.update({"algo": "dagger", "expert_queries": int(mem.queries), "rounds": cfg.rounds, "selected_iterate": pick})
+        policies.append(p)
     return DaggerResult(policies, np.array([m.queries for m in members], dtype=np.int64), history)
 
 
@@ -288,5 +308,6 @@ def train(task: TrainInputs, cfg: DaggerConfig) -> TrainResult:
         rounds = [h for h in res.history if h["seed"] == task.seeds[m]]
         out.append(Trained(p, {"round_returns": [h["charts/rollout_return"] for h in rounds],
                                "round_mismatch": [h["charts/rollout_mismatch"] for h in rounds],
+                               "round_disagreement": [h["charts/learner_disagreement"] for h in rounds],
                                "round_betas": [h["beta"] for h in rounds]}))
     return TrainResult(out, res.history)
