@@ -3,6 +3,7 @@ are batch-independent."""
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import replace
 from typing import Any
 
@@ -80,7 +81,9 @@ def test_gail_learns_cartpole() -> None:
     assert row["expert_queries"] == 0 and row["env_steps"] == 20_480
 
 
-def test_returns_a_policy_on_the_learners_view(pd_expert: Any) -> None:
+def test_returns_a_policy_on_the_learners_view(pd_expert: Any, tmp_path: Any, monkeypatch: Any) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3's default logger would make SB3-* folders
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
     space = space_of(make("CartPole-v1"))
     demos = collect_demos("CartPole-v1", pd_expert, 3, seed=2, cache=False)
     bc = BCConfig(policy=PolicyConfig(hidden=(8,), hide=(1,)))
@@ -96,6 +99,7 @@ def test_returns_a_policy_on_the_learners_view(pd_expert: Any) -> None:
     obs2[:, 1] += 100.0  # the hidden cart velocity cannot change the action
     np.testing.assert_array_equal(pol.act(obs2, np.zeros((3, 0), np.int64), np.zeros(3, np.int64)), acts)
     assert [h["iteration"] for h in res.history] == [1, 2] and all(h["seed"] == 7 for h in res.history)
+    assert not list(tmp_path.glob("SB3-*"))  # PPO's logger writes nothing
 
 
 @pytest.mark.slow

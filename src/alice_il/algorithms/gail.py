@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -238,6 +239,7 @@ def train_member(task: TrainInputs, member: Member, cfg: GailConfig) -> tuple[Tr
                 n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
                 policy_kwargs={"net_arch": {"pi": hidden, "vf": hidden}}, seed=streams.reset_seed(member.seed, "gail", 0),
                 device="cpu", verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a /tmp/SB3-* folder per learn()
     rows: list[dict[str, Any]] = []
     cb = _GailCallback(disc, expert, cfg, streams.rng(member.seed, "gail", 2), member.seed, rows)
     model.learn(total_timesteps=cfg.timesteps, callback=cb)
