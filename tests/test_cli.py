@@ -151,3 +151,14 @@ def test_diagnose_uses_the_presets_own_expert(capsys):
     assert cli.main(args) == 0
     d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert d["regime"] in ("easy", "goldilocks", "hard")
+
+
+def test_help_shows_each_default_once(capsys):
+    """--help names the defaults, and never twice ("(default: X) (default: None)")."""
+    from alice_il.cli import main
+
+    for cmd in (["run", "--help"], ["bench", "--help"]):
+        assert main(cmd) == 0
+        out = " ".join(capsys.readouterr().out.split())
+        assert "(default: None)" not in out and "(default: False)" not in out
+        assert out.count("(default:") >= 3, out
