@@ -36,6 +36,18 @@ def test_demos_round_trip(tmp_path, pd_expert):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def test_demos_info_prints_labels_from(tmp_path, pd_expert, capsys):
+    from alice_il import cli
+
+    trajs = rollout("CartPole-v1", pd_expert, 2, seed=0, max_steps=20)
+    plain = save_demos(tmp_path / "plain.npz", trajs, {"env_id": "CartPole-v1"})
+    imported = save_demos(tmp_path / "imported.npz", trajs, {"env_id": "CartPole-v1", "labels_from": "actions"})
+    assert cli.main(["demos", "info", str(imported)]) == 0
+    assert "labels from actions" in capsys.readouterr().out
+    assert cli.main(["demos", "info", str(plain)]) == 0
+    assert "labels from" not in capsys.readouterr().out
+
+
 def test_corrupt_demo_file_gives_clear_error(tmp_path):
     p = tmp_path / "bad.npz"
     p.write_bytes(b"not a zip at all")

@@ -314,4 +314,6 @@ def summarize(trajs: list[Trajectory], meta: dict[str, Any]) -> str:
         f"sim states  {'yes, dim ' + str(trajs[0].states.shape[1]) if trajs[0].states is not None else 'no'}",
         f"terminated  {sum(tr.terminated for tr in trajs)}, truncated {sum(tr.truncated for tr in trajs)}",
     ]
+    if meta.get("labels_from") is not None:  # an imported dataset: "actions" when its source had no expert labels
+        lines.insert(8, f"labels from {meta['labels_from']}")
     return "\n".join(lines)
