@@ -261,7 +261,7 @@ def train_dagger(
     start = fit_policies(*_pool(members), seeds, pcfg, space, cfg.bc.fit, progress=progress, desc="dagger: bc start")
     refit_cfg = replace(cfg.bc.fit, steps=cfg.round_steps if cfg.round_steps is not None else cfg.bc.fit.steps)
     history: list[dict[str, Any]] = []
-    bar = tqdm(total=cfg.rounds, desc="dagger", disable=not progress, leave=False)
+    bar = tqdm(total=cfg.rounds, desc="dagger", disable=None if progress else True, leave=False)
 
     def roll_out(i: int, policies: list[LearnerPolicy]) -> None:  # round r = i + 1 rolls out π̂ⁱ
         r, t_round, steps = i + 1, time.perf_counter(), 0

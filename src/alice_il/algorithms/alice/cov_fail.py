@@ -138,7 +138,7 @@ def _cov_fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, spac
     objective = PerState(fmap, cfg.objective, cfg.ratio_clip)
     model = ensemble(start)
     history: list[dict[str, Any]] = []
-    bar = tqdm(total=cfg.iterations * cfg.steps, desc="alice-cov-fail", disable=not progress, leave=False)
+    bar = tqdm(total=cfg.iterations * cfg.steps, desc="alice-cov-fail", disable=None if progress else True, leave=False)
 
     def roll_in(i: int, policies: list[LearnerPolicy]) -> None:
         for ex, policy in zip(experts, policies):
@@ -283,7 +283,7 @@ def _cov_fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space:
     model = ensemble(start)
     lanes = [_Lane(ex, RollIns.reset(ex.member, cfg.episodes, pcfg.history, space)) for ex in experts]
     per_t: list[dict[str, Any]] = []
-    bar = tqdm(total=horizon, desc="alice-cov-fail forward", disable=not progress, leave=False)
+    bar = tqdm(total=horizon, desc="alice-cov-fail forward", disable=None if progress else True, leave=False)
     for t in range(horizon):
         sel = [np.flatnonzero(np.abs(ln.expert.t - t) <= cfg.window) for ln in lanes]
         alive = [int(ln.rollins.alive.sum()) for ln in lanes]

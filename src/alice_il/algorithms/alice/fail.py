@@ -190,7 +190,7 @@ def _fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, space: S
     demo = DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     model = ensemble(start)
     history: list[dict[str, Any]] = []
-    bar = tqdm(total=cfg.iterations * cfg.steps, desc="alice-fail iterative", disable=not progress, leave=False)
+    bar = tqdm(total=cfg.iterations * cfg.steps, desc="alice-fail iterative", disable=None if progress else True, leave=False)
 
     def roll_in(i: int, policies: list[LearnerPolicy]) -> None:
         for mem, policy in zip(members, policies):
@@ -268,7 +268,7 @@ def _fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Spa
     model = ensemble(start)
     lanes = [RollIns.reset(mem, cfg.episodes, pcfg.history, space) for mem in members]
     per_t: list[dict[str, Any]] = []
-    bar = tqdm(total=horizon, desc="alice-fail forward", disable=not progress, leave=False)
+    bar = tqdm(total=horizon, desc="alice-fail forward", disable=None if progress else True, leave=False)
     for t in range(horizon):
         exp_z = [m.expert_z[m.expert_t == t] for m in members]
         n_alive = np.array([ln.alive.sum() for ln in lanes])

@@ -209,7 +209,7 @@ def train_alice_cov_forward(
     members = [_Member(m, s, p) for m, (s, p) in enumerate(zip(seeds, bc.policies))]
     history: list[dict[str, Any]] = []
     t_ck = 0
-    bar = tqdm(total=H, desc="alice-cov forward", disable=not progress, leave=False)
+    bar = tqdm(total=H, desc="alice-cov forward", disable=None if progress else True, leave=False)
     for t0 in range(0, H, B):
         t1 = min(t0 + B, H)
         window = np.flatnonzero((rows.t >= t0 - w) & (rows.t < t1 + w))

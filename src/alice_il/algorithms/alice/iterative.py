@@ -195,7 +195,7 @@ def train_alice_cov_iterative(
     refit_cfg = replace(cfg.bc.fit, steps=cfg.iter_steps if cfg.iter_steps is not None else cfg.bc.fit.steps)
     W_hist: list[np.ndarray] = []  # each refitted iterate's ratio weights on every pool row, (runs, N)
     history: list[dict[str, Any]] = []
-    bar = tqdm(total=cfg.iterations + 1, desc="alice-cov iterative", disable=not progress, leave=False)
+    bar = tqdm(total=cfg.iterations + 1, desc="alice-cov iterative", disable=None if progress else True, leave=False)
 
     def score(i: int, policies: list[LearnerPolicy]) -> None:
         W_i = np.zeros((len(members), len(pool.X)))
