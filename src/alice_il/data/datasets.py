@@ -69,8 +69,8 @@ from typing import Any, cast
 import numpy as np
 
 from alice_il import __version__
-from alice_il.data.demos import FORMAT, MAX_BYTES, VERSION, load_demos
-from alice_il.envs import EnvError, Space, get_state, make, space_of, supports_state
+from alice_il.data.demos import FORMAT, MAX_BYTES, VERSION, load_demos, split_trajectories
+from alice_il.envs import EnvError, Space, make, space_of, state_size
 from alice_il.types import ConfigError, DataError, Trajectory, check_trajectories
 from alice_il.utils import atomic_path, data_dir
 
@@ -104,14 +104,7 @@ def env_space(env_id: str, env_kwargs: dict[str, Any] | None = None) -> tuple[Sp
     """The env's ``Space`` and its simulator-state size (None without one)."""
     env = make(env_id, **(env_kwargs or {}))
     try:
-        space = space_of(env)
-        if not supports_state(env):
-            return space, None
-        try:
-            env.reset(seed=0)
-            return space, int(get_state(env).shape[0])
-        except Exception as e:  # the env's own get_sim_state
-            raise EnvError(f"env {env_id}: reading its simulator state failed: {type(e).__name__}: {e}; fix the env") from e
+        return space_of(env), state_size(env, env_id)
     finally:
         env.close()
 
@@ -585,20 +578,7 @@ def load_imitation(
     truncated = a["truncated"].astype(bool) if "truncated" in a else ~terminal
     labels = a.get("labels", acts)
     rews = a["rews"] if "rews" in a else np.zeros(steps, dtype=np.float32)
-    states = a.get("states")
-    trajs = []
-    o = s = 0
-    for i, T in enumerate(lengths.tolist()):
-        try:
-            trajs.append(Trajectory(
-                obs=obs[o : o + T + 1], acts=acts[s : s + T], labels=labels[s : s + T], rews=rews[s : s + T],
-                terminated=bool(terminal[i]), truncated=bool(truncated[i]),
-                states=None if states is None else states[o : o + T + 1],
-            ))
-        except DataError as e:
-            raise DataError(f"{path}: trajectory {i}: {e}") from e
-        o += T + 1
-        s += T
+    trajs = split_trajectories(path, lengths, obs, acts, labels, rews, terminal, truncated, a.get("states"))
     if space is not None:
         check_fit(trajs, space, where=where, state_dim=state_dim)
     if not meta:

@@ -132,6 +132,28 @@ def _check_layout(path: Path, arrays: dict[str, np.ndarray]) -> None:
             raise _corrupt(path, f"{k} must be a 1-d bool array, got dtype {arrays[k].dtype} and shape {arrays[k].shape}")
 
 
+def split_trajectories(path: str | Path, lengths: np.ndarray, obs: np.ndarray, acts: np.ndarray, labels: np.ndarray,
+                       rews: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                       states: np.ndarray | None) -> list[Trajectory]:
+    """Cut concatenated per-step arrays into trajectories of the given ``lengths`` (T steps: T + 1
+    observations and states, T actions, labels and rewards); a bad trajectory is a ``DataError``
+    naming ``path`` and its index."""
+    trajs = []
+    o = a = 0
+    for i, T in enumerate(lengths.tolist()):
+        try:
+            trajs.append(Trajectory(
+                obs=obs[o : o + T + 1], acts=acts[a : a + T], labels=labels[a : a + T], rews=rews[a : a + T],
+                terminated=bool(terminated[i]), truncated=bool(truncated[i]),
+                states=None if states is None else states[o : o + T + 1],
+            ))
+        except DataError as e:
+            raise DataError(f"{path}: trajectory {i}: {e}") from e
+        o += T + 1
+        a += T
+    return trajs
+
+
 def load_demos(path: str | Path, space: Any = None) -> tuple[list[Trajectory], dict[str, Any]]:
     """Load and validate a demonstration file; returns (trajectories, metadata).
 
@@ -168,26 +190,8 @@ def load_demos(path: str | Path, space: Any = None) -> tuple[list[Trajectory], d
     if missing:
         raise _corrupt(path, f"missing arrays {sorted(missing)}")
     _check_layout(path, arrays)
-    trajs = []
-    o = a = 0
-    states = arrays.get("states")
-    for i, T in enumerate(arrays["lengths"].tolist()):
-        try:
-            trajs.append(
-                Trajectory(
-                    obs=arrays["obs"][o : o + T + 1],
-                    acts=arrays["acts"][a : a + T],
-                    labels=arrays["labels"][a : a + T],
-                    rews=arrays["rews"][a : a + T],
-                    terminated=bool(arrays["terminated"][i]),
-                    truncated=bool(arrays["truncated"][i]),
-                    states=None if states is None else states[o : o + T + 1],
-                )
-            )
-        except DataError as e:
-            raise DataError(f"{path}: trajectory {i}: {e}") from e
-        o += T + 1
-        a += T
+    trajs = split_trajectories(path, arrays["lengths"], arrays["obs"], arrays["acts"], arrays["labels"], arrays["rews"],
+                               arrays["terminated"], arrays["truncated"], arrays.get("states"))
     if space is not None:
         check_trajectories(trajs, space, where=str(path))
     return trajs, meta

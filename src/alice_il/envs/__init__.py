@@ -28,6 +28,7 @@ __all__ = [
     "observe",
     "set_state",
     "space_of",
+    "state_size",
     "supports_state",
 ]
 
@@ -89,6 +90,17 @@ def has_time_limit(env: gym.Env) -> bool:
         e = getattr(e, "env", None)
     horizon = getattr(env.unwrapped, "horizon", None)
     return bool(isinstance(horizon, int | np.integer) and not isinstance(horizon, bool) and horizon > 0)
+
+
+def state_size(env: gym.Env, env_id: str) -> int | None:
+    """The size of ``env``'s simulator state, read after ``reset(seed=0)`` (None without one)."""
+    if not supports_state(env):
+        return None
+    try:
+        env.reset(seed=0)
+        return int(get_state(env).shape[0])
+    except Exception as e:  # the env's own get_sim_state
+        raise EnvError(f"env {env_id}: reading its simulator state failed: {type(e).__name__}: {e}; fix the env") from e
 
 
 def _env_call(env_id: str, what: str, fn: Any) -> Any:

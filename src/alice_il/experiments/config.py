@@ -152,6 +152,20 @@ def _nearest(key: str, valid: list[str]) -> str:
     return f" (did you mean {near[0]!r}?)" if near else f" (valid keys: {', '.join(valid)})"
 
 
+def _is_integer(value: Any) -> bool:
+    return not isinstance(value, bool) and (isinstance(value, int) or (isinstance(value, float) and value.is_integer()))
+
+
+#: A scalar setting's type → (accepts a value, converts it, what the error calls it).
+_SCALARS: dict[Any, tuple[typing.Callable[[Any], bool], typing.Callable[[Any], Any], str]] = {
+    float: (lambda v: not isinstance(v, bool) and isinstance(v, int | float), float, "a number"),
+    int: (_is_integer, int, "an integer"),
+    str: (lambda v: isinstance(v, str), lambda v: v, "a string"),
+    dict: (lambda v: isinstance(v, dict), dict, "a table/dict"),
+    bool: (lambda v: isinstance(v, bool), lambda v: v, "true or false"),
+}
+
+
 def _coerce(name: str, tp: Any, value: Any) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
@@ -164,27 +178,13 @@ def _coerce(name: str, tp: Any, value: Any) -> Any:
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{name} must be a list, got {value!r}")
         return tuple(_coerce(name, args[0], v) for v in value)
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name} must be a number, got {value!r}")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
-            raise ConfigError(f"{name} must be an integer, got {value!r}")
-        return int(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{name} must be a string, got {value!r}")
+    scalar = _SCALARS.get(origin or tp)
+    if scalar is None:
         return value
-    if tp is dict or origin is dict:
-        if not isinstance(value, dict):
-            raise ConfigError(f"{name} must be a table/dict, got {value!r}")
-        return dict(value)
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name} must be true or false, got {value!r}")
-        return value
-    return value
+    accepts, convert, what = scalar
+    if not accepts(value):
+        raise ConfigError(f"{name} must be {what}, got {value!r}")
+    return convert(value)
 
 
 def from_dict(cls: type, d: dict[str, Any], where: str = "config") -> Any:

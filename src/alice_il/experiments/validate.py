@@ -23,16 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from alice_il.envs import (
-    EnvError,
-    Space,
-    check_env,
-    get_state,
-    has_time_limit,
-    make,
-    space_of,
-    supports_state,
-)
+from alice_il.envs import Space, check_env, has_time_limit, make, space_of, state_size
 from alice_il.experiments.config import SEED_LIMIT, ConfigError, RunConfig, check_range
 from alice_il.experiments.store import Store, default_path
 from alice_il.experts.load import split_spec, trust_pickle
@@ -76,13 +67,7 @@ def check_task(env_id: str, env_kwargs: dict[str, Any], field: str = "run.max_st
                 f"{field}: env {env_id} has no time limit (no max_episode_steps, no TimeLimit, no horizon), "
                 "so an episode may never end; set a horizon: --max-steps T (max_steps = T in a suite)"
             )
-        if not supports_state(env):
-            return space, None
-        try:
-            env.reset(seed=0)
-            return space, int(get_state(env).shape[0])
-        except Exception as e:  # the env's own get_sim_state
-            raise EnvError(f"env {env_id}: reading its simulator state failed: {type(e).__name__}: {e}; fix the env") from e
+        return space, state_size(env, env_id)
     finally:
         env.close()
 
