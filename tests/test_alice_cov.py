@@ -25,7 +25,7 @@ from alice_il.types import DataError
 SPACE = space_of(make("CartPole-v1"))
 T = 40
 KW = {"max_episode_steps": T}
-SMALL = BCConfig(policy=PolicyConfig(hidden=(16,)), fit=FitConfig(steps=100, eval_every=50, batch_size=64))
+SMALL = BCConfig(policy=PolicyConfig(hidden=(16,)), fit=FitConfig(steps=100, eval_every=50, batch_size=64), val_fraction=0.2)
 
 
 class Counting:
@@ -197,7 +197,7 @@ def _easy(n_demos=10):
 def test_iterative_matches_bc_on_the_easy_setting():
     """Easy (full observation, no noise): ALICE-Cov iterative ≥ BC's return − 5%."""
     _, demos = _easy()
-    bc_cfg = BCConfig(fit=FitConfig(steps=2000))
+    bc_cfg = BCConfig(fit=FitConfig(steps=2000), val_fraction=0.2)
     bc = train_bc(demos, SPACE, bc_cfg, [0], progress=False).policies[0]
     res = train_alice_cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(iterations=1, episodes=3, iter_steps=1000, bc=bc_cfg),
                                     [0], progress=False)
@@ -211,7 +211,7 @@ def test_iterative_matches_bc_on_the_easy_setting():
 def test_forward_matches_bc_on_the_easy_setting():
     """Easy: ALICE-Cov forward (500 per-step policies) ≥ BC's return − 5%."""
     _, demos = _easy()
-    bc_cfg = BCConfig(fit=FitConfig(steps=5000))
+    bc_cfg = BCConfig(fit=FitConfig(steps=5000), val_fraction=0.2)
     bc = train_bc(demos, SPACE, bc_cfg, [0], progress=False).policies[0]
     res = train_alice_cov_forward(demos, "CartPole-v1", SPACE, ForwardConfig(bc=bc_cfg), [0], progress=False)
     r_bc = evaluate(bc, "CartPole-v1", n_episodes=20, seed=7, space=SPACE).return_mean

@@ -137,7 +137,7 @@ def test_final_checkpoint_returns_the_last_step(pd_expert):
     """checkpoint="final" returns the last step's weights, which best-val returns only when the last
     validation is the best; with a diverging lr best-val keeps an early step and final does not."""
     demos = _demos(pd_expert, [0, 1])
-    base = BCConfig(policy=PolicyConfig(hidden=(16,)), fit=FitConfig(steps=300, eval_every=100, batch_size=32))
+    base = BCConfig(policy=PolicyConfig(hidden=(16,)), fit=FitConfig(steps=300, eval_every=100, batch_size=32), val_fraction=0.2)
     final = train_bc(demos, SPACE, replace(base, fit=replace(base.fit, checkpoint="final")), [0, 1], progress=False)
     once = train_bc(demos, SPACE, replace(base, fit=replace(base.fit, eval_every=300)), [0, 1], progress=False)  # one validation, at the end
     obs = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)

@@ -264,8 +264,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
         print(f"{row['env']} {row['algo']} seed {row['seed']}: return {row['return_mean']:.1f} ± {row['return_std']:.1f} "
               f"(expert {row['expert_return_mean']:.1f}, random {row['random_return_mean']:.1f}), "
               f"mismatch {mm if mm is None else round(mm, 4)}, {row['wall_s']:.1f} s", file=sys.stderr)
-    row = {k: v for k, v in row.items() if k != "config"}
-    print(json.dumps(json_ready(row), default=float))
+    print(json.dumps(json_ready(row), default=float))  # with its full "config": every setting that made it
     return 0
 
 

@@ -148,6 +148,9 @@ class Spec:
     """Several config classes chosen by a ``variant`` param (the first is the default)."""
     no_state_hint: str = ""
     """What to use instead when the env has no simulator state (said in the refusal)."""
+    val_fraction: float = 0.0
+    """The run's default ``val_fraction`` for this algorithm: 0 (train on every demonstration) unless
+    the algorithm selects by a held-out loss on demonstrations it must keep back."""
 
     def __call__(self, task: TrainInputs, cfg: Any) -> TrainResult:
         return self.train(task, cfg)
@@ -190,7 +193,7 @@ REGISTRY: dict[str, Spec] = {}
 
 def algorithm(name: str, *, config: type, needs: Sequence[str] | set[str] = ("demos",),
               needs_for: Callable[[Any], frozenset[str]] | None = None, variants: dict[str, type] | None = None,
-              no_state_hint: str = "", register: bool = True) -> Callable[[Train], Spec]:
+              no_state_hint: str = "", val_fraction: float = 0.0, register: bool = True) -> Callable[[Train], Spec]:
     """Register ``train`` under ``name`` with its config class and needs (see the module docstring).
 
     ``register=False`` builds the spec without adding it to ``REGISTRY`` (plug-ins loaded by
@@ -203,7 +206,7 @@ def algorithm(name: str, *, config: type, needs: Sequence[str] | set[str] = ("de
 
     def deco(train: Train) -> Spec:
         spec = Spec(name, config, frozenset(needs), train, inspect.getdoc(train) or "", needs_for,
-                    f"{train.__module__}:{train.__qualname__}", variants, no_state_hint)
+                    f"{train.__module__}:{train.__qualname__}", variants, no_state_hint, val_fraction)
         if register and _is_ours(train):
             if name in REGISTRY and REGISTRY[name].source != spec.source:
                 raise ValueError(f"algorithm {name!r} is registered twice ({REGISTRY[name].source}, {spec.source})")

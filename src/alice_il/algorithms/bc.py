@@ -2,8 +2,9 @@
 
 Fit π(a | view(s_t, a_{t-1..t-k})) to the expert's labels on cached demonstrations by
 minimising the base imitation loss; S seeds train together (``fit.fit_policies``), each on its
-own demonstration set with its own trajectory-level validation split, and each returns its
-best-on-validation checkpoint.
+own demonstration set. By default every demonstration is trained on and the final weights are
+returned (the best of the ablations in docs/bc.md); ``val_fraction > 0`` holds out whole
+trajectories per seed, and each member then returns its best-on-validation checkpoint.
 """
 
 from __future__ import annotations
@@ -29,8 +30,15 @@ class BCConfig:
     """Learner class and view (hidden sizes, head, action history k, hidden observation indices)."""
     fit: FitConfig = field(default_factory=FitConfig)
     """Optimisation settings."""
-    val_fraction: float = 0.2
-    """Fraction of each seed's trajectories held out for best-on-validation checkpointing."""
+    val_fraction: float = 0.0
+    """Fraction of each seed's trajectories held out for best-on-validation checkpointing (0: train
+    on all of them and return the final weights — the default, docs/bc.md)."""
+
+
+def held_out_bc() -> BCConfig:
+    """The learner settings of algorithms that select by a held-out loss on demonstrations
+    (ALICE-Cov): 20% of each seed's trajectories held out."""
+    return BCConfig(val_fraction=0.2)
 
 
 @dataclass

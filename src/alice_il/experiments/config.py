@@ -69,7 +69,11 @@ class RunConfig:
     """Optimisation steps per fit (the paper: 100k)."""
     batch_size: int = 256
     weight_decay: float = 0.0
-    val_fraction: float = 0.2
+    val_fraction: float | None = None
+    """Fraction of each seed's demonstration trajectories held out for validation (best-val
+    checkpoints, held-out selection). None: the algorithm's default — 0 (train on all) for BC,
+    BC+H, DAgger, DART, GAIL and the FAIL family; 0.2 for ALICE-Cov, whose iterate and α selection
+    need held-out demonstrations."""
     standardize: str = "feature"
     """Learner input scaling: feature | global | none (``FitConfig.standardize``)."""
     checkpoint: str = "best-val"
@@ -86,6 +90,8 @@ class RunConfig:
         hints = typing.get_type_hints(type(self))
         for f in fields(self):  # coerce (lists -> tuples, 2.0 -> 2) and type-check every field
             object.__setattr__(self, f.name, _coerce(f.name, hints[f.name], getattr(self, f.name)))
+        if self.val_fraction is None:  # the algorithm's default, recorded in the row
+            object.__setattr__(self, "val_fraction", default_val_fraction(self.algo))
         self.check()
 
     def check(self) -> None:
@@ -126,6 +132,16 @@ class RunConfig:
     @property
     def effective_history(self) -> int:
         return max(1, self.history) if self.algo == "bc-h" else self.history
+
+
+def default_val_fraction(algo: str) -> float:
+    """The run's val_fraction when left unset: the algorithm's declared default (``Spec.val_fraction``)."""
+    from alice_il.algorithms import api
+
+    try:
+        return float(api.resolve(algo).val_fraction)
+    except (ConfigError, ValueError, ImportError):  # an unknown algorithm is refused by the runner's checks
+        return 0.0
 
 
 def check_view(hide: Any, hidden: Any, history: Any) -> None:

@@ -16,20 +16,20 @@ from alice_il.experiments.config import ConfigError
 PRESETS: dict[str, dict[str, Any]] = {
     "cartpole/easy": {
         "regime": "easy",
-        "knobs": {"env": "CartPole-v1", "hide": [], "noise": 0.0, "hidden": [64]},
+        "knobs": {"env": "CartPole-v1", "hide": [], "noise": 0.0, "hidden": [64], "standardize": "none"},
         "description": "Full observation, noiseless demonstrator: realizable; BC matches the expert.",
         "calibration": "easy-classic (7 seeds, 100k steps): expert 500.0 ± 0.0, BC 500.0 ± 0.0, BC+H 500.0 ± 0.0.",
     },
     "cartpole/goldilocks": {
         "regime": "goldilocks",
-        "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.3, "hidden": [64]},
+        "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.3, "hidden": [64], "standardize": "none"},
         "description": "Cart velocity hidden from the learner (misspecified), demonstrator with ε = 0.3 random "
         "actions (coverage of the learner's states: bounded density ratio).",
         "calibration": "issue 3 prototype (MLP 64, 25 demos, 10k steps, 5 seeds): BC 429 ± 43, DAgger 497 ± 2, expert 500.",
     },
     "cartpole/hard": {
         "regime": "hard",
-        "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.0, "hidden": [64]},
+        "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.0, "hidden": [64], "standardize": "none"},
         "description": "Cart velocity hidden (misspecified) and a noiseless demonstrator: nothing covers the states "
         "the learner drifts into (unbounded density ratio). DAgger needs more than its default 5 rounds here.",
         "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert 500, BC 262 ± 76, DAgger 311 ± 66 with the "

@@ -42,7 +42,7 @@ from alice_il import seeds as streams
 from alice_il.algorithms.alice.iterative import CovResult
 from alice_il.algorithms.alice.losses import base, cov
 from alice_il.algorithms.alice.ratio import CovConfig, ExpertRows, cov_weights, expert_rows, ratio_inputs
-from alice_il.algorithms.bc import BCConfig, Pool
+from alice_il.algorithms.bc import BCConfig, Pool, held_out_bc
 from alice_il.algorithms.fit import fit_policies
 from alice_il.data import rollout
 from alice_il.density import weight_stats, weights
@@ -70,7 +70,7 @@ class ForwardConfig(CovConfig):
     """T: number of per-step policies (None: the longest demonstration)."""
     min_learner: int = 10
     """Fewer learner states than this in a step's window: uniform weights at that step."""
-    bc: BCConfig = field(default_factory=BCConfig)
+    bc: BCConfig = field(default_factory=held_out_bc)
     """The learner class, the optimisation settings (of the BC start) and the validation split."""
 
     def check(self) -> None:

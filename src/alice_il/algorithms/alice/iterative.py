@@ -56,7 +56,7 @@ from tqdm.auto import tqdm
 from alice_il import seeds as streams
 from alice_il.algorithms.alice.losses import base, cov
 from alice_il.algorithms.alice.ratio import CovConfig, cov_weights, expert_rows, ratio_inputs, trajectory_rows
-from alice_il.algorithms.bc import BCConfig, Pool
+from alice_il.algorithms.bc import BCConfig, Pool, held_out_bc
 from alice_il.algorithms.fit import fit_policies
 from alice_il.algorithms.iterates import run_iterates, select_iterate
 from alice_il.data import rollout
@@ -92,7 +92,8 @@ class IterativeConfig(CovConfig):
     alpha_selection: str = "val-weighted"
     """With ``alpha_grid``: "val-weighted" (no reward: the lowest criterion) or "return" (a
     diagnostic with reward access: the highest roll-out return of the candidate's iterate)."""
-    bc: BCConfig = field(default_factory=BCConfig)
+    bc: BCConfig = field(default_factory=held_out_bc)
+    """Learner settings; 20% of the demonstration trajectories held out for the selection rules."""
     """The learner class, the optimisation settings and the validation split (set by the caller)."""
 
     def check(self) -> None:
@@ -106,6 +107,11 @@ class IterativeConfig(CovConfig):
             check_range("iter_steps", self.iter_steps, 1, 100_000_000, integer=True)
         check_range("alpha_eval", self.alpha_eval, 0, None)
         check_choice("alpha_selection", self.alpha_selection, ALPHA_SELECTIONS)
+        if self.bc.val_fraction <= 0 and (self.selection.startswith("val") or
+                                          (self.alpha_grid is not None and self.alpha_selection == "val-weighted")):
+            raise ValueError(f"selection {self.selection!r} (and alpha_selection with alpha_grid) picks by a held-out loss "
+                             "on demonstrations, but val_fraction is 0: set val_fraction > 0 (e.g. 0.2, ALICE-Cov's "
+                             "default) or selection='last'")
         g = self.alpha_grid
         if g is not None:
             if len(g) < 2 or g[0] != 0 or any(not (math.isfinite(a) and b > a) for a, b in zip(g, g[1:])):
