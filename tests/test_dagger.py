@@ -154,3 +154,13 @@ def test_select_mismatch_returns_the_iterate_that_disagreed_least_with_the_exper
             np.testing.assert_array_equal(sel.policies[m].act(obs, np.zeros((64, 0))), last.policies[m].act(obs, np.zeros((64, 0))))
     with pytest.raises(ValueError, match="select"):
         DaggerConfig(select="best").check()
+
+
+def test_progress_bars_stay_off_when_stderr_is_not_a_terminal(pd_expert, capsys):
+    """progress=True on a non-TTY stderr (a log file, CI; pytest's capture): DAgger's bar, its
+    fits' and its roll-outs' print nothing, so no \\r lands in a log."""
+    demos = [rollout("CartPole-v1", pd_expert, 2, seed=10, max_steps=30)]
+    cfg = DaggerConfig(rounds=1, episodes=1, bc=BCConfig(policy=PolicyConfig(hidden=(8,)), fit=FitConfig(steps=20, eval_every=10)))
+    train_dagger(demos, "CartPole-v1", SPACE, pd_expert, cfg, [0], env_kwargs={"max_episode_steps": 30}, progress=True)
+    err = capsys.readouterr().err
+    assert "\r" not in err and "dagger" not in err

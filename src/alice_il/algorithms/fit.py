@@ -107,119 +107,185 @@ def fit_policies(
     ``alice_il.algorithms.alice.losses.cov(base(...))``); the default is the base imitation loss
     times ``w``. Training minimises the minibatch mean; validation reports sum / sum(w).
     """
-    S = len(seeds)
     pcfg = pcfg.resolved(space)
+    _check_rows(X, train_idx, pcfg, space)
+    model, mean, std = _start(X, train_idx, seeds, pcfg, space, fcfg.standardize, init)
+    rows = _Rows.of(X, Y, weights, mean, std, val_idx, pcfg, space, loss)
+    best = _Best.start(len(seeds), model, rows.val_losses(model) if init is not None else None)
+    opt = FastAdamW(list(model.parameters()), lr=fcfg.lr, weight_decay=fcfg.weight_decay)
+    rngs = [streams.rng(s, "minibatch") for s in seeds]
+    log = _Log(log_dir, seeds)
+    bar = tqdm(total=fcfg.steps, desc=desc, disable=None if progress else True, leave=False, mininterval=1.0)
+    step = 0
+    while step < fcfg.steps:
+        n = min(fcfg.eval_every, fcfg.steps - step)
+        train_loss = _train_chunk(model, opt, rows, train_idx, rngs, n, fcfg.batch_size)
+        step += n
+        vl = rows.val_losses(model)
+        best.update(model, vl, step)
+        log.add(step, train_loss, vl)
+        bar.update(n)
+        bar.set_postfix(train=f"{train_loss.mean():.4f}", val=f"{np.nanmean(vl) if not np.all(np.isnan(vl)) else float('nan'):.4f}")
+    bar.close()
+    log.close()
+    if fcfg.checkpoint == "best-val":
+        best.restore(model)
+        best_val, best_step = best.val, best.step
+    else:  # "final": the last step's weights; report their validation loss
+        best_val, best_step = rows.val_losses(model), np.full(len(seeds), step, dtype=np.int64)
+    policies = new_policies(pcfg, space, mean, std, model)
+    for s, pol in enumerate(policies):
+        pol.info.update({"seed": int(seeds[s]), "best_val": float(best_val[s]), "best_step": int(best_step[s]), "steps": fcfg.steps})
+    return FitResult(policies, best_val, best_step, log.history)
+
+
+def _check_rows(X: np.ndarray, train_idx: Sequence[np.ndarray], pcfg: PolicyConfig, space: Space) -> None:
     if X.shape[1] != feature_dim(pcfg, space):
         raise ValueError(f"features have {X.shape[1]} columns, the policy expects {feature_dim(pcfg, space)}")
     if np.any([len(ix) == 0 for ix in train_idx]):
         raise ValueError("a member has no training rows")
-    W = None if weights is None else np.broadcast_to(np.asarray(weights, dtype=np.float32), (S, len(X)))
+
+
+def _start(X: np.ndarray, train_idx: Sequence[np.ndarray], seeds: Sequence[int], pcfg: PolicyConfig, space: Space,
+           standardize: str, init: list[LearnerPolicy] | None) -> tuple[EnsembleMLP, np.ndarray, np.ndarray]:
+    """The ensemble and each member's normaliser (mean, std: (S, F)): copied from the ``init``
+    policies, or fresh (member s initialised from its own torch seed, scaled by its own training rows)."""
     sizes = [X.shape[1], *pcfg.hidden, out_dim(pcfg, space)]
     if init is not None:
         model = EnsembleMLP.from_members([p.model.member_state(0) for p in init], sizes, pcfg.activation)
-        mean = np.stack([p.mean for p in init])
-        std = np.stack([p.std for p in init])
-    else:
-        model = EnsembleMLP(sizes, S, pcfg.activation, seeds=[streams.torch_seed(s, "init") for s in seeds])
-        stats = [_normaliser(X[ix], fcfg.standardize) for ix in train_idx]
-        mean = np.stack([m for m, _ in stats])
-        std = np.stack([s for _, s in stats])
-    # feature-major copy of each member's normalised rows: (S, F, N); a minibatch gathers columns
-    Xn = torch.from_numpy(np.ascontiguousarray(((X[None] - mean[:, None]) / std[:, None]).astype(np.float32).transpose(0, 2, 1)))
-    Yt = torch.from_numpy(np.array(Y))  # own, writable copies: inputs may be read-only views
-    Wt = None if W is None else torch.from_numpy(np.array(W))
-    member = torch.arange(S)[:, None]
-    opt = FastAdamW(list(model.parameters()), lr=fcfg.lr, weight_decay=fcfg.weight_decay)
-    rngs = [streams.rng(s, "minibatch") for s in seeds]
+        return model, np.stack([p.mean for p in init]), np.stack([p.std for p in init])
+    model = EnsembleMLP(sizes, len(seeds), pcfg.activation, seeds=[streams.torch_seed(s, "init") for s in seeds])
+    stats = [_normaliser(X[ix], standardize) for ix in train_idx]
+    return model, np.stack([m for m, _ in stats]), np.stack([s for _, s in stats])
 
-    val_rows = [torch.from_numpy(np.asarray(v, dtype=np.int64)) for v in val_idx]
 
-    def row_loss(o: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
-        if loss is not None:
-            return loss(o, y, w)
-        lv = imitation_loss(o, y, pcfg, space)
+@dataclass
+class _Rows:
+    """The fit's rows as tensors, and the per-row loss on them."""
+
+    Xn: torch.Tensor  # (S, F, N): feature-major copy of each member's normalised rows; a minibatch gathers columns
+    Y: torch.Tensor  # (N, *A)
+    W: torch.Tensor | None  # (S, N) per-row weights
+    val: list[torch.Tensor]  # each member's validation rows
+    member: torch.Tensor  # (S, 1): member indices, to gather each member's weights
+    pcfg: PolicyConfig
+    space: Space
+    loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor] | None
+
+    @classmethod
+    def of(cls, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None, mean: np.ndarray, std: np.ndarray,
+           val_idx: Sequence[np.ndarray], pcfg: PolicyConfig, space: Space,
+           loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor] | None) -> _Rows:
+        W = None if weights is None else np.broadcast_to(np.asarray(weights, dtype=np.float32), (len(mean), len(X)))
+        Xn = torch.from_numpy(np.ascontiguousarray(((X[None] - mean[:, None]) / std[:, None]).astype(np.float32).transpose(0, 2, 1)))
+        return cls(Xn, torch.from_numpy(np.array(Y)),  # own, writable copies: inputs may be read-only views
+                   None if W is None else torch.from_numpy(np.array(W)),
+                   [torch.from_numpy(np.asarray(v, dtype=np.int64)) for v in val_idx], torch.arange(len(mean))[:, None],
+                   pcfg, space, loss)
+
+    def row_loss(self, o: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
+        if self.loss is not None:
+            return self.loss(o, y, w)
+        lv = imitation_loss(o, y, self.pcfg, self.space)
         return lv if w is None else lv * w
 
-    def val_losses() -> np.ndarray:
-        out = np.full(S, np.nan)
+    def minibatch_loss(self, model: EnsembleMLP, rows: torch.Tensor) -> torch.Tensor:
+        """Per-row loss (S, B) of each member on its own minibatch ``rows`` (S, B)."""
+        S = len(rows)
+        out = model.forward_t(torch.gather(self.Xn, 2, rows[:, None, :].expand(S, self.Xn.shape[1], rows.shape[1]))).transpose(1, 2)
+        return self.row_loss(out, self.Y[rows], self.W[self.member, rows] if self.W is not None else None)
+
+    def val_losses(self, model: EnsembleMLP) -> np.ndarray:
+        """Each member's validation loss (NaN without validation rows)."""
+        out = np.full(len(self.val), np.nan)
         with torch.no_grad():
-            for s in range(S):
-                v = val_rows[s]
+            for s, v in enumerate(self.val):
                 if len(v) == 0:
                     continue
-                o = model.member_forward(s, Xn[s][:, v].T)
-                w = Wt[s, v] if Wt is not None else None
-                lv = row_loss(o, Yt[v], w)
+                o = model.member_forward(s, self.Xn[s][:, v].T)
+                w = self.W[s, v] if self.W is not None else None
+                lv = self.row_loss(o, self.Y[v], w)
                 out[s] = float(lv.sum() / w.sum()) if w is not None else float(lv.mean())
         return out
 
-    best_val = np.full(S, np.inf)
-    best_step = np.zeros(S, dtype=np.int64)
-    best_state = [p.detach().clone() for p in model.parameters()]
-    if init is not None:  # a warm start is itself a checkpoint candidate: never return worse than it
-        best_val = np.where(np.isnan(v0 := val_losses()), np.inf, v0)
-    history: list[dict] = []
-    writer = None
-    if log_dir is not None:
-        Path(log_dir).mkdir(parents=True, exist_ok=True)
-        try:
-            from torch.utils.tensorboard import SummaryWriter
 
-            writer = SummaryWriter(str(log_dir))
-        except ImportError:  # tensorboard is optional at run time
-            writer = None
-    bar = tqdm(total=fcfg.steps, desc=desc, disable=not progress, leave=False, mininterval=1.0)
-    chunk = fcfg.eval_every
-    step = 0
-    running = torch.zeros(S)
-    while step < fcfg.steps:
-        n = min(chunk, fcfg.steps - step)
-        # per-member minibatch indices for the whole chunk, from each member's own stream
-        idx = np.stack([ix[rng.integers(len(ix), size=(n, fcfg.batch_size))] for ix, rng in zip(train_idx, rngs)], axis=1)
-        idx_t = torch.from_numpy(idx)  # (n, S, B)
-        running.zero_()
-        for i in range(n):
-            rows = idx_t[i]
-            out = model.forward_t(torch.gather(Xn, 2, rows[:, None, :].expand(S, Xn.shape[1], rows.shape[1]))).transpose(1, 2)
-            per_row = row_loss(out, Yt[rows], Wt[member, rows] if Wt is not None else None)  # (S, B)
-            per_member = per_row.mean(1)
-            opt.zero_grad()
-            per_member.sum().backward()
-            opt.step()
-            running += per_member.detach()
-        step += n
-        train_loss = (running / n).numpy()
-        vl = val_losses()
-        improved = np.where(np.isnan(vl), True, vl < best_val)
+def _train_chunk(model: EnsembleMLP, opt: FastAdamW, rows: _Rows, train_idx: Sequence[np.ndarray],
+                 rngs: list[np.random.Generator], n: int, batch_size: int) -> np.ndarray:
+    """``n`` Adam steps; returns each member's mean training loss over them."""
+    # per-member minibatch indices for the whole chunk, from each member's own stream
+    idx = np.stack([ix[rng.integers(len(ix), size=(n, batch_size))] for ix, rng in zip(train_idx, rngs)], axis=1)
+    idx_t = torch.from_numpy(idx)  # (n, S, B)
+    running = torch.zeros(len(train_idx))
+    for i in range(n):
+        per_member = rows.minibatch_loss(model, idx_t[i]).mean(1)
+        opt.zero_grad()
+        per_member.sum().backward()
+        opt.step()
+        running += per_member.detach()
+    return (running / n).numpy()
+
+
+@dataclass
+class _Best:
+    """Each member's best validation loss so far, its step and its weights (the ensemble's
+    parameters, of which only improved members' blocks are updated)."""
+
+    val: np.ndarray  # (S,)
+    step: np.ndarray  # (S,)
+    state: list[torch.Tensor]
+
+    @classmethod
+    def start(cls, S: int, model: EnsembleMLP, warm_val: np.ndarray | None) -> _Best:
+        """A warm start (its validation losses ``warm_val``) is itself a checkpoint candidate: never return worse than it."""
+        val = np.full(S, np.inf) if warm_val is None else np.where(np.isnan(warm_val), np.inf, warm_val)
+        return cls(val, np.zeros(S, dtype=np.int64), [p.detach().clone() for p in model.parameters()])
+
+    def update(self, model: EnsembleMLP, vl: np.ndarray, step: int) -> None:
+        improved = np.where(np.isnan(vl), True, vl < self.val)
         with torch.no_grad():
             mask = torch.from_numpy(improved)
-            for b, p in zip(best_state, model.parameters()):
+            for b, p in zip(self.state, model.parameters()):
                 b[mask] = p.detach()[mask]
-        best_val = np.where(improved, np.nan_to_num(vl, nan=-np.inf), best_val)
-        best_step = np.where(improved, step, best_step)
-        for s in range(S):
-            row = {"step": step, "member": s, "seed": int(seeds[s]), "losses/train": float(train_loss[s]), "losses/val": float(vl[s])}
-            history.append(row)
-            if writer is not None:
-                writer.add_scalar(f"seed{seeds[s]}/losses/train", row["losses/train"], step)
-                writer.add_scalar(f"seed{seeds[s]}/losses/val", row["losses/val"], step)
-        bar.update(n)
-        bar.set_postfix(train=f"{train_loss.mean():.4f}", val=f"{np.nanmean(vl) if not np.all(np.isnan(vl)) else float('nan'):.4f}")
-    bar.close()
-    if writer is not None:
-        writer.close()
-    if fcfg.checkpoint == "best-val":
+        self.val = np.where(improved, np.nan_to_num(vl, nan=-np.inf), self.val)
+        self.step = np.where(improved, step, self.step)
+
+    def restore(self, model: EnsembleMLP) -> None:
         with torch.no_grad():
-            for b, p in zip(best_state, model.parameters()):
+            for b, p in zip(self.state, model.parameters()):
                 p.copy_(b)
-    else:  # "final": the last step's weights; report their validation loss
-        best_val, best_step = val_losses(), np.full(S, step, dtype=np.int64)
-    if log_dir is not None:
-        _write_csv(Path(log_dir) / "metrics.csv", history)
-    policies = new_policies(pcfg, space, mean, std, model)
-    for s, pol in enumerate(policies):
-        pol.info.update({"seed": int(seeds[s]), "best_val": float(best_val[s]), "best_step": int(best_step[s]), "steps": fcfg.steps})
-    return FitResult(policies, best_val, best_step, history)
+
+
+class _Log:
+    """The fit's history: a row per member and chunk, mirrored to TensorBoard (when installed)
+    and written to ``metrics.csv`` in ``log_dir`` on ``close``."""
+
+    def __init__(self, log_dir: str | Path | None, seeds: Sequence[int]) -> None:
+        self.dir = None if log_dir is None else Path(log_dir)
+        self.seeds = seeds
+        self.history: list[dict] = []
+        self.writer = None
+        if self.dir is not None:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self.writer = SummaryWriter(str(self.dir))
+            except ImportError:  # tensorboard is optional at run time
+                self.writer = None
+
+    def add(self, step: int, train_loss: np.ndarray, vl: np.ndarray) -> None:
+        for s, seed in enumerate(self.seeds):
+            row = {"step": step, "member": s, "seed": int(seed), "losses/train": float(train_loss[s]), "losses/val": float(vl[s])}
+            self.history.append(row)
+            if self.writer is not None:
+                self.writer.add_scalar(f"seed{seed}/losses/train", row["losses/train"], step)
+                self.writer.add_scalar(f"seed{seed}/losses/val", row["losses/val"], step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        if self.dir is not None:
+            _write_csv(self.dir / "metrics.csv", self.history)
 
 
 class FastAdamW:
