@@ -145,8 +145,9 @@ SIDE = [
     replace(_MIN, name="min-zero-col", what="minimal with the hidden column zeroed instead of removed", hidden_col="zero"),
 ]
 
-#: the library's new default (the same as lib-raw; named for the other presets' check)
-NEW = [replace(_LIB_DEFAULT, name="lib-new", what="the library's current defaults (BCConfig(), FitConfig())", lib_defaults=True)]
+#: the library's current default on the preset (CartPole presets: = lib-raw; others: = lib-all25)
+NEW = [replace(_LIB_DEFAULT, name="lib-new", what="the library's current defaults (BCConfig(), FitConfig()) with the preset's "
+               "input scaling (CartPole: raw)", lib_defaults=True)]
 
 VARIANTS = {v.name: v for v in WALK + SIDE + NEW}
 
@@ -163,6 +164,7 @@ class Task:
     demos: int
     steps: int
     episodes: int
+    standardize: str = "feature"  # the preset's learner input scaling (its knob, else the library default)
 
 
 def make_task(preset: str, steps: int, episodes: int, demos: int) -> Task:
@@ -171,7 +173,8 @@ def make_task(preset: str, steps: int, episodes: int, demos: int) -> Task:
     space = space_of(make(env))
     expert = load_expert(k.get("expert"), env)
     pcfg = PolicyConfig(hidden=tuple(k.get("hidden", (64,))), history=int(k.get("history", 0)), hide=tuple(k.get("hide", ())))
-    return Task(preset, env, {}, space, expert, pcfg.resolved(space), float(k.get("noise", 0.0)), demos, steps, episodes)
+    return Task(preset, env, {}, space, expert, pcfg.resolved(space), float(k.get("noise", 0.0)), demos, steps, episodes,
+                str(k.get("standardize", FitConfig().standardize)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -310,8 +313,8 @@ def lib_eval(task: Task, policy: Any, seed: int) -> tuple[float, float]:
 
 
 def bc_config(task: Task, v: Variant) -> BCConfig:
-    if v.lib_defaults:  # whatever the library's defaults are now (the cache key has the code digest)
-        return BCConfig(policy=task.pcfg, fit=FitConfig(steps=task.steps))
+    if v.lib_defaults:  # the library's defaults now, with the preset's input scaling (the cache key has the code digest)
+        return BCConfig(policy=task.pcfg, fit=FitConfig(steps=task.steps, standardize=task.standardize))
     return BCConfig(policy=task.pcfg, fit=FitConfig(steps=task.steps, standardize=v.standardize, checkpoint=v.checkpoint),
                     val_fraction=v.val_fraction)
 

@@ -73,7 +73,7 @@ class RunConfig:
     """Fraction of each seed's demonstration trajectories held out for validation (best-val
     checkpoints, held-out selection). None: the algorithm's default — 0 (train on all) for BC,
     BC+H, DAgger, DART, GAIL and the FAIL family; 0.2 for ALICE-Cov, whose iterate and α selection
-    need held-out demonstrations."""
+    need held-out demonstrations (rows record the value used as ``val_fraction``)."""
     standardize: str = "feature"
     """Learner input scaling: feature | global | none (``FitConfig.standardize``)."""
     checkpoint: str = "best-val"
@@ -90,8 +90,6 @@ class RunConfig:
         hints = typing.get_type_hints(type(self))
         for f in fields(self):  # coerce (lists -> tuples, 2.0 -> 2) and type-check every field
             object.__setattr__(self, f.name, _coerce(f.name, hints[f.name], getattr(self, f.name)))
-        if self.val_fraction is None:  # the algorithm's default, recorded in the row
-            object.__setattr__(self, "val_fraction", default_val_fraction(self.algo))
         self.check()
 
     def check(self) -> None:
@@ -118,7 +116,8 @@ class RunConfig:
         check_range("steps", self.steps, 1, LIMITS["steps"], integer=True)
         check_range("batch_size", self.batch_size, 1, LIMITS["batch_size"], integer=True)
         check_range("weight_decay", self.weight_decay, 0, None)
-        check_range("val_fraction", self.val_fraction, 0, 1, hi_open=True)
+        if self.val_fraction is not None:
+            check_range("val_fraction", self.val_fraction, 0, 1, hi_open=True)
         check_choice("standardize", self.standardize, STANDARDIZE)
         check_choice("checkpoint", self.checkpoint, CHECKPOINTS)
         check_range("eval_episodes", self.eval_episodes, 1, LIMITS["eval_episodes"], integer=True)

@@ -41,7 +41,6 @@ import numpy as np
 from scipy import stats
 
 from alice_il.utils import atomic_path, atomic_write_text, stable_hash
-from alice_il.experiments.config import default_val_fraction
 
 CSV_FIELDS = [
     "env", "preset", "algo", "seed", "demos", "noise", "hide", "history", "hidden", "max_steps",
@@ -57,9 +56,6 @@ N_RESAMPLES = 10_000
 ANCHORS = ("expert", "random")
 #: Config fields that define the task (env, its knobs, the demonstrator and data) rather than the method.
 TASK_FIELDS = ("env", "env_kwargs", "max_steps", "noise", "hide", "preset", "expert", "demos")
-#: Shown for a field left at the algorithm's own default (``val_fraction``: 0, or 0.2 for ALICE-Cov),
-#: so that BC and ALICE-Cov at their defaults share a setting.
-ALGO_DEFAULT = "algorithm default"
 #: Config fields that are the same configuration whatever they say (recorded only).
 _IGNORED = ("seed",)
 
@@ -446,8 +442,6 @@ class Analysis:
         keys = sorted({k for g in groups for k in g.config}, key=lambda k: (k.startswith("params."), k))
         for g in groups:
             g.config = {k: g.config.get(k, _ABSENT) for k in keys}
-            if g.config.get("val_fraction") == default_val_fraction(g.algo):  # per algorithm: not a setting
-                g.config["val_fraction"] = ALGO_DEFAULT
             g.rows.sort(key=lambda r: int(r["seed"]))
         self.varying = [k for k in keys if len({_h(g.config[k]) for g in groups}) > 1]
         self.constant = {k: groups[0].config[k] for k in keys if k not in self.varying} if groups else {}
