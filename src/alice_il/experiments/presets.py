@@ -25,14 +25,19 @@ PRESETS: dict[str, dict[str, Any]] = {
         "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.3, "hidden": [64], "standardize": "none"},
         "description": "Cart velocity hidden from the learner (misspecified), demonstrator with ε = 0.3 random "
         "actions (coverage of the learner's states: bounded density ratio).",
-        "calibration": "issue 3 prototype (MLP 64, 25 demos, 10k steps, 5 seeds): BC 429 ± 43, DAgger 497 ± 2, expert 500.",
+        "calibration": "FAILS the Goldilocks rule since the raw-input learner (2026-12-17, dagger-reference, seeds 0-19): "
+        "BC 392.6 ± 35.2, every DAgger configuration below BC (best: β = 0, 368.7 ± 40.7, Δ −23.9 [−38.8, −7.0]) while "
+        "lowering the mismatch (docs/presets.md; replacement candidates: suite cartpole-candidates). Earlier, standardised "
+        "learner: issue 3 prototype BC 429 ± 43, DAgger 497 ± 2, expert 500.",
     },
     "cartpole/hard": {
         "regime": "hard",
         "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.0, "hidden": [64], "standardize": "none"},
         "description": "Cart velocity hidden (misspecified) and a noiseless demonstrator: nothing covers the states "
         "the learner drifts into (unbounded density ratio). DAgger needs more than its default 5 rounds here.",
-        "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert 500, BC 262 ± 76, DAgger 311 ± 66 with the "
+        "calibration": "NO LONGER HARD since the raw-input learner (2026-12-17): BC 493.8 ± 12.3 on seeds 0-19, 493.4 ± 14.6 on "
+        "1000-1009 (docs/bc.md; replacement candidates: suite hard-candidates). Earlier, standardised learner, "
+        "5 seeds (25 demos, 10k steps, 20 episodes): expert 500, BC 262 ± 76, DAgger 311 ± 66 with the "
         "default 5 rounds (better than BC on 3 of 5 seeds: no recovery), DAgger 416 ± 31 with rounds = 10 (34k queries; "
         "better on 5 of 5); diagnose (5 seeds): BC 290 (score 0.56), held-out error 0.073 vs on-policy mismatch 0.325, "
         "coverage 0.57, ratio q99 3e6 (3 seeds: coverage 0.52, q99 ~6e10). Goldilocks preset, 3-seed diagnose: coverage 0.93, "
