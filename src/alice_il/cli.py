@@ -495,8 +495,10 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
             raise ConfigError("give --demos FILE or --preset NAME")
         noise = float(knobs.get("noise", 0.0))
         trajs = collect_demos(env_id, expert, a.n, seed=streams.reset_seed(0, "diagnose", 2), env_kwargs=env_kwargs,
-                              noise=Noise(eps=noise) if space.discrete else Noise(sigma=noise))
-    d = diagnose(env_id, trajs, space, expert, BCConfig(policy=pcfg, fit=FitConfig(steps=a.steps)), seeds=a.seeds,
+                              noise=Noise(eps=noise) if space.discrete else Noise(sigma=noise),
+                              start_scale=float(knobs.get("demo_start_scale", 1.0)))  # the preset's demonstrator
+    fit = FitConfig(steps=a.steps, standardize=str(knobs.get("standardize", FitConfig().standardize)))  # its learner
+    d = diagnose(env_id, trajs, space, expert, BCConfig(policy=pcfg, fit=fit), seeds=a.seeds,
                  episodes=a.episodes, env_kwargs=env_kwargs, progress=not a.json)
     if a.json:
         print(json.dumps(json_ready(asdict(d))))
