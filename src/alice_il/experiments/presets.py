@@ -32,16 +32,16 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "cartpole/hard": {
         "regime": "hard",
-        "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.0, "hidden": [64], "standardize": "none"},
-        "description": "Cart velocity hidden (misspecified) and a noiseless demonstrator: nothing covers the states "
-        "the learner drifts into (unbounded density ratio). DAgger needs more than its default 5 rounds here.",
-        "calibration": "NO LONGER HARD since the raw-input learner (2026-12-17): BC 493.8 ± 12.3 on seeds 0-19, 493.4 ± 14.6 on "
-        "1000-1009 (docs/bc.md; replacement candidates: suite hard-candidates). Earlier, standardised learner, "
-        "5 seeds (25 demos, 10k steps, 20 episodes): expert 500, BC 262 ± 76, DAgger 311 ± 66 with the "
-        "default 5 rounds (better than BC on 3 of 5 seeds: no recovery), DAgger 416 ± 31 with rounds = 10 (34k queries; "
-        "better on 5 of 5); diagnose (5 seeds): BC 290 (score 0.56), held-out error 0.073 vs on-policy mismatch 0.325, "
-        "coverage 0.57, ratio q99 3e6 (3 seeds: coverage 0.52, q99 ~6e10). Goldilocks preset, 3-seed diagnose: coverage 0.93, "
-        "ratio q99 ~5e2; easy: coverage 0.996, ratio q99 1.4.",
+        "knobs": {"env": "CartPole-v1", "hide": [], "noise": 0.0, "hidden": [64], "standardize": "none",
+                  "demo_start_scale": 0.0},
+        "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset "
+        "state (demo_start_scale = 0) while the learner starts from the env's full initial distribution: the "
+        "demonstrations cover one path only, so the density ratio is unbounded by construction. (Until 2026-12-17 "
+        "this name meant the cart-velocity mask with ε = 0, which the raw-input BC solves: 493.8.)",
+        "calibration": "2026-12-17, regimes protocol (25 demos, 10k steps, 50 episodes): seeds 0-19 (hard-candidates) "
+        "expert 500, BC 384.9 ± 19.2 (mismatch 0.335), DAgger (default) 500.0 ± 0.0, Δ +115.1 [+107.8, +124.3]; "
+        "confirmation seeds 1000-1009 (hard-candidates-confirm) BC 384.5 ± 17.4, DAgger 500.0 ± 0.0, Δ +115.5 "
+        "[+104.5, +124.8]. diagnose (3 seeds): HARD, BC 389.5, coverage 0.000, ratio q99 1.4e5.",
     },
     "acrobot/easy": {
         "regime": "easy",
@@ -76,6 +76,16 @@ PRESETS: dict[str, dict[str, Any]] = {
         "DAgger -126.4 ± 2.6 (6.2k queries; better on 5 of 5 seeds, closes 57% of the gap; 10 rounds did not help: "
         "-157 on 3 seeds); diagnose (5 seeds): GOLDILOCKS, held-out error 0.196 vs mismatch 0.486, coverage 0.97, "
         "ratio q99 1.8.",
+    },
+    "mountaincar/hard": {
+        "regime": "hard",
+        "knobs": {"env": "MountainCar-v0", "hide": [], "noise": 0.0, "hidden": [64], "demo_start_scale": 0.0},
+        "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset "
+        "state (position -0.5, velocity 0) while the learner starts anywhere in [−0.6, −0.4]: one path of "
+        "demonstrations, an unbounded density ratio by construction.",
+        "calibration": "2026-12-17, regimes protocol: seeds 0-19 (hard-candidates) expert -105.3, BC -128.3 ± 5.8 "
+        "(mismatch 0.204), DAgger (default) -104.0 ± 1.7, Δ +24.3 [+21.4, +26.9]; confirmation seeds 1000-1009 BC "
+        "-130.6 ± 5.9, DAgger -104.0 ± 1.5, Δ +26.7 [+23.9, +31.4]. diagnose (3 seeds): HARD, BC -127.6, coverage 0.000, ratio q99 9.9.",
     },
     "yellow-light/easy": {
         "regime": "easy",
