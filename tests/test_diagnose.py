@@ -17,8 +17,10 @@ def test_diagnostic_classifies_the_cartpole_presets(preset):
     env_id = knobs["env"]
     space = space_of(make(env_id))
     expert = load_expert(None, env_id)
-    demos = collect_demos(env_id, expert, 25, seed=4_000_000, noise=Noise(eps=knobs["noise"]))
-    cfg = BCConfig(policy=PolicyConfig(hidden=tuple(knobs["hidden"]), hide=tuple(knobs["hide"])), fit=FitConfig(steps=5000))
+    demos = collect_demos(env_id, expert, 25, seed=4_000_000, noise=Noise(eps=knobs["noise"]),
+                          start_scale=knobs.get("demo_start_scale", 1.0))  # the preset's demonstrator and learner
+    cfg = BCConfig(policy=PolicyConfig(hidden=tuple(knobs["hidden"]), hide=tuple(knobs["hide"])),
+                   fit=FitConfig(steps=5000, standardize=knobs.get("standardize", "feature")))
     d = diagnose(env_id, demos, space, expert, cfg, seeds=2, episodes=10)
     assert d.regime == PRESETS[preset]["regime"], d.report()
     assert d.ratio_q99_ci[0] <= d.ratio_q99 <= d.ratio_q99_ci[1]
