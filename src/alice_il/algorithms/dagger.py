@@ -114,11 +114,9 @@ class DaggerConfig:
         raise ValueError(f"unknown beta schedule {self.beta!r}; choose one of {BETAS}")
 
     def check(self) -> None:
-        from alice_il.types import check_range
+        from alice_il.types import check_choice, check_range
 
         self.schedule()
-        from alice_il.types import check_choice
-
         check_choice("select", self.select, DAGGER_SELECT)
         check_range("beta_start", self.beta_start, 0, 1)
         check_range("beta_decay", self.beta_decay, 0, 1)

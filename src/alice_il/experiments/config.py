@@ -133,16 +133,6 @@ class RunConfig:
         return max(1, self.history) if self.algo == "bc-h" else self.history
 
 
-def default_val_fraction(algo: str) -> float:
-    """The run's val_fraction when left unset: the algorithm's declared default (``Spec.val_fraction``)."""
-    from alice_il.algorithms import api
-
-    try:
-        return float(api.resolve(algo).val_fraction)
-    except (ConfigError, ValueError, ImportError):  # an unknown algorithm is refused by the runner's checks
-        return 0.0
-
-
 def check_view(hide: Any, hidden: Any, history: Any) -> None:
     """Ranges of the learner's view and class (``RunConfig`` and ``alice-il diagnose``); that the
     hide indices fall within the env's observation is ``validate.check_learner``'s part."""

@@ -18,7 +18,7 @@ from alice_il.algorithms.bc import BCConfig
 from alice_il.algorithms.fit import FitConfig
 from alice_il.data import Noise, RandomPolicy, collect_demos
 from alice_il.envs import Space, make, space_of, supports_state
-from alice_il.experiments.config import ConfigError, RunConfig, default_val_fraction, json_ready, to_dict
+from alice_il.experiments.config import ConfigError, RunConfig, json_ready, to_dict
 from alice_il.experiments.logs import write_history
 from alice_il.experiments.provenance import code_digest, demos_digest, module_digest, platform_info
 from alice_il.experiments.store import Store
@@ -54,7 +54,7 @@ def bc_config(cfg: RunConfig) -> BCConfig:
     return BCConfig(
         policy=PolicyConfig(hidden=c.hidden, head=c.head, history=c.effective_history, hide=c.hide),
         fit=FitConfig(lr=c.lr, steps=c.steps, batch_size=c.batch_size, weight_decay=c.weight_decay, standardize=c.standardize, checkpoint=c.checkpoint),
-        val_fraction=c.val_fraction if c.val_fraction is not None else default_val_fraction(c.algo),
+        val_fraction=c.val_fraction if c.val_fraction is not None else api.resolve(c.algo).val_fraction,  # its default
     )
 
 
