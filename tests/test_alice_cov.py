@@ -307,3 +307,22 @@ def test_runner_alpha_grid_rows_evaluate_every_candidate():
     with pytest.raises(ConfigError, match="alpha_grid"):
         runner.run_cell(replace(cfg, params={"variant": "forward", "alpha_grid": [0.0, 1.0]}), [0], store=None,
                         progress=False)
+
+
+def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
+    """``alice`` (the recommended default) is ALICE-Cov iterative with α ∈ {0, 0.5, 1} picked per
+    seed by the query-free criterion: the same row, field for field, as alice-cov with that grid."""
+    from dataclasses import replace
+
+    from alice_il.experiments import runner
+
+    cfg = RunConfig(algo="alice", demos=3, steps=100, eval_episodes=2, heldout=1, max_steps=30, hidden=(16,),
+                    expert="alice_il.experts.scripted:cartpole", params={"iterations": 1, "episodes": 2})
+    row = runner.run_cell(cfg, [0, 1], store=None, progress=False)
+    ref = runner.run_cell(replace(cfg, algo="alice-cov", params={**cfg.params, "alpha_grid": [0.0, 0.5, 1.0]}),
+                          [0, 1], store=None, progress=False)
+    same = ("return_mean", "mismatch", "alpha_selected", "alpha_criteria", "alpha_returns", "expert_queries")
+    for a, b in zip(row, ref):
+        assert a["algo"] == "alice" and a["alpha_candidates"] == [0.0, 0.5, 1.0]
+        assert {k: a[k] for k in same} == {k: b[k] for k in same}
+        assert a["expert_queries"] == 0

@@ -76,6 +76,17 @@ def test_builtin_suites_parse():
         load_suite("nope")
 
 
+@pytest.mark.parametrize("name", builtin_suites())
+def test_every_builtin_suite_loads_and_validates(name):
+    """Every shipped suite parses into cells whose presets, algorithms and params are known (a
+    retired preset or a misspelt param fails here, not hours into a run)."""
+    from alice_il.experiments.validate import check_suite
+
+    suite = load_suite(name)
+    assert suite.cells and suite.seeds
+    check_suite(suite, suite.seeds, write=False)
+
+
 def test_bench_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
     suite = tmp_path / "tiny.toml"
     suite.write_text(

@@ -11,12 +11,12 @@ from alice_il.experts import load_expert
 from alice_il.policies import PolicyConfig
 
 
-@pytest.mark.parametrize("preset", ["cartpole/easy", "cartpole/goldilocks", "cartpole/hard"])
-def test_diagnostic_classifies_the_cartpole_presets(preset):
+@pytest.mark.parametrize("preset", ["cartpole/easy", "cartpole/hard", "yellow-light/hard"])
+def test_diagnostic_classifies_the_presets(preset):
     knobs = apply_preset({"preset": preset})
     env_id = knobs["env"]
     space = space_of(make(env_id))
-    expert = load_expert(None, env_id)
+    expert = load_expert(knobs.get("expert"), env_id)
     demos = collect_demos(env_id, expert, 25, seed=4_000_000, noise=Noise(eps=knobs["noise"]),
                           start_scale=knobs.get("demo_start_scale", 1.0))  # the preset's demonstrator and learner
     cfg = BCConfig(policy=PolicyConfig(hidden=tuple(knobs["hidden"]), hide=tuple(knobs["hide"])),

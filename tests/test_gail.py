@@ -103,9 +103,9 @@ def test_returns_a_policy_on_the_learners_view(pd_expert: Any, tmp_path: Any, mo
 
 
 @pytest.mark.slow
-def test_gail_reaches_the_expert_on_goldilocks_cartpole() -> None:
-    """The default budget (100k env steps, ≈ 1 min a seed here) on the Goldilocks preset's knobs."""
+def test_gail_reaches_the_expert_on_masked_cartpole() -> None:
+    """The default budget (100k env steps, ≈ 1 min a seed here) with the cart velocity hidden, ε = 0.3."""
     cfg = RunConfig(env="CartPole-v1", algo="gail", hide=(1,), noise=0.3, demos=25, steps=100, eval_episodes=20,
-                    heldout=5, preset="cartpole/goldilocks")
+                    heldout=5)
     rows = run_cell(cfg, [0, 1], progress=False)
     assert np.mean([r["return_mean"] for r in rows]) >= 475

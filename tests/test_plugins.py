@@ -87,7 +87,7 @@ def test_cli_choices_report_order_and_listing_come_from_the_registry(capsys: pyt
     names = cli.algo_names()
     api.load_builtin()
     assert names == list(api.REGISTRY)
-    assert {"expert", "random", "bc", "bc-h", "dagger", "alice-cov", "alice-fail", "alice-cov-fail"} <= set(names)
+    assert {"expert", "random", "bc", "bc-h", "dagger", "alice-cov", "alice", "alice-fail", "alice-cov-fail"} <= set(names)
     help_text = next(a.help for a in cli._parser()._subparsers._group_actions[0].choices["run"]._actions  # type: ignore[union-attr]
                      if "--algo" in a.option_strings)
     assert all(n in help_text for n in names)
@@ -116,6 +116,7 @@ def test_the_shipped_example_reaches_the_expert_on_cartpole(tmp_path: Path) -> N
 @pytest.mark.parametrize("algo, params", [
     ("bc", []), ("bc-h", []), ("dagger", ["--param", "rounds=1", "--param", "episodes=2"]),
     ("alice-cov", ["--param", "iterations=1", "--param", "episodes=2"]),
+    ("alice", ["--param", "iterations=1", "--param", "episodes=2"]),
     ("alice-fail", ["--param", "iterations=1", "--param", "episodes=2", "--param", "steps=5"]),
     ("alice-cov-fail", ["--param", "iterations=1", "--param", "episodes=2", "--param", "steps=5"]),
     ("test_plugins:labelled_bc", []),

@@ -38,7 +38,12 @@ def test_every_env_has_its_regimes_named_by_the_preset():
 
 
 def test_explicit_keys_override_a_preset_and_unknown_presets_are_rejected():
-    d = apply_preset({"preset": "cartpole/goldilocks", "noise": 0.1})
-    assert d["noise"] == 0.1 and d["hide"] == [1]
+    d = apply_preset({"preset": "mountaincar/goldilocks", "noise": 0.1})
+    assert d["noise"] == 0.1 and d["hide"] == [0]
     with pytest.raises(ConfigError, match="unknown preset"):
         apply_preset({"preset": "cartpole/impossible"})
+
+
+def test_a_retired_preset_says_why_and_gives_its_knobs():
+    with pytest.raises(ConfigError, match=r"cartpole/goldilocks.*retired.*hide = \[1\]"):
+        apply_preset({"preset": "cartpole/goldilocks"})

@@ -233,6 +233,7 @@ BUILTIN = (
     "alice_il.algorithms.dagger",
     "alice_il.algorithms.dart",
     "alice_il.algorithms.alice.cov",
+    "alice_il.algorithms.alice.default",
     "alice_il.algorithms.alice.fail",
     "alice_il.algorithms.alice.cov_fail",
     "alice_il.algorithms.gail",

@@ -3,7 +3,7 @@
 A preset fixes the env, the learner's view and class, the demonstrator and the horizon; the
 expert is the shipped one and demonstrations are regenerated bit-for-bit from the seed
 (``collect_demos`` hashes everything that produced them). In a suite or ``alice-il run``,
-``preset = "cartpole/goldilocks"`` fills in these knobs; keys given explicitly override them.
+``preset = "acrobot/goldilocks"`` fills in these knobs; keys given explicitly override them.
 Each preset records the measurements that placed it in its regime (``calibration``).
 """
 
@@ -13,22 +13,20 @@ from typing import Any
 
 from alice_il.experiments.config import ConfigError
 
+#: Presets withdrawn because they failed their regime's rule, with the reason and the knobs they
+#: had (a suite naming one gets this message instead of a silently different task).
+RETIRED: dict[str, str] = {
+    "cartpole/goldilocks": "retired on 2026-12-17: with the raw-input BC no DAgger beats BC there (seeds 0-19 and "
+    "1000-1009, docs/presets.md), so it is not Goldilocks; its knobs were env = 'CartPole-v1', hide = [1], "
+    "noise = 0.3, hidden = [64], standardize = 'none' (give them explicitly to run that task)",
+}
+
 PRESETS: dict[str, dict[str, Any]] = {
     "cartpole/easy": {
         "regime": "easy",
         "knobs": {"env": "CartPole-v1", "hide": [], "noise": 0.0, "hidden": [64], "standardize": "none"},
         "description": "Full observation, noiseless demonstrator: realizable; BC matches the expert.",
         "calibration": "easy-classic (7 seeds, 100k steps): expert 500.0 ± 0.0, BC 500.0 ± 0.0, BC+H 500.0 ± 0.0.",
-    },
-    "cartpole/goldilocks": {
-        "regime": "goldilocks",
-        "knobs": {"env": "CartPole-v1", "hide": [1], "noise": 0.3, "hidden": [64], "standardize": "none"},
-        "description": "Cart velocity hidden from the learner (misspecified), demonstrator with ε = 0.3 random "
-        "actions (coverage of the learner's states: bounded density ratio).",
-        "calibration": "FAILS the Goldilocks rule since the raw-input learner (2026-12-17, dagger-reference, seeds 0-19): "
-        "BC 392.6 ± 35.2, every DAgger configuration below BC (best: β = 0, 368.7 ± 40.7, Δ −23.9 [−38.8, −7.0]) while "
-        "lowering the mismatch (docs/presets.md; replacement candidates: suite cartpole-candidates). Earlier, standardised "
-        "learner: issue 3 prototype BC 429 ± 43, DAgger 497 ± 2, expert 500.",
     },
     "cartpole/hard": {
         "regime": "hard",
@@ -108,6 +106,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         "DAgger 37.8 ± 6.1 (3k queries; better on 5 of 5 seeds); diagnose (5 seeds): GOLDILOCKS, held-out error "
         "0.012 vs mismatch 0.329, coverage 0.92, ratio q99 58.",
     },
+    "yellow-light/hard": {
+        "regime": "hard",
+        "knobs": {"env": "alice_il/YellowLight-v0", "expert": "alice_il.envs.yellow_light:expert", "hide": [], "noise": 0.0,
+                  "hidden": [64], "demo_start_scale": 0.0},
+        "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset "
+        "state (one distance to the light, one yellow duration, one crosswalk delay) while the learner meets the "
+        "env's full range of them: the 25 demonstrations are one path, an unbounded density ratio by construction.",
+        "calibration": "2026-12-17 screening (seeds 0-9, regimes protocol): BC 27.6 ± 1.0 (mismatch 0.148), DAgger "
+        "(library default) 41.2 ± 2.4; diagnose (3 seeds): HARD, BC 28.1 (expert 38.8), coverage 0.000, ratio q99 "
+        "1.0e5. 20-seed calibration and the confirmation block: docs/presets.md.",
+    },
     "yellow-light/latching": {
         "regime": "goldilocks",
         "knobs": {"env": "alice_il/YellowLight-v0", "expert": "alice_il.envs.yellow_light:expert", "hide": [1, 6, 7], "hidden": [64]},
@@ -156,6 +165,8 @@ def apply_preset(d: dict[str, Any]) -> dict[str, Any]:
     name = d.get("preset")
     if not name:
         return d
+    if name in RETIRED:
+        raise ConfigError(f"preset {name!r} was {RETIRED[name]}")
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; known presets: {', '.join(preset_names())}")
     return {**PRESETS[name]["knobs"], **d}
