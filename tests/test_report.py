@@ -228,6 +228,15 @@ def test_gap_closed_on_known_values() -> None:
     assert "gap closed" in report.markdown(gap_rows(3), "few") and "t-delta ⚠" in report.markdown(gap_rows(3), "few")
 
 
+def test_a_plain_dagger_stays_its_settings_reference_when_another_setting_marks_one() -> None:
+    """A DAgger params key used in one setting (the marked reference there) must not make the plain
+    DAgger of another setting look configured: each setting gets its own reference."""
+    other = [{**r, "noise": 0.3, "config": {**r["config"], "noise": 0.3}} for r in gap_rows(6, reference=True)]
+    ref = {r[1]: r[3] for r in table_rows(report.markdown(gap_rows(6) + other, "two"), "Reference points per setting")}
+    assert ref == {"default": "dagger (the setting's DAgger)",
+                   "noise=0.3": "dagger[reference=True,rounds=10] (marked reference)"}
+
+
 # -- aggregates over tasks ---------------------------------------------------------------------------
 
 

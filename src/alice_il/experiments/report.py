@@ -393,7 +393,7 @@ class Group:
 
     @property
     def params(self) -> dict[str, Any]:
-        return {k[7:]: v for k, v in self.config.items() if k.startswith("params.")}
+        return {k[7:]: v for k, v in self.config.items() if k.startswith("params.") and v is not _ABSENT}
 
     @property
     def seeds(self) -> list[int]:
