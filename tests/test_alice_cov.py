@@ -271,6 +271,28 @@ def test_alpha_grid_candidates_are_the_single_alpha_runs(pd_expert):
     assert {h["alpha"] for h in res.history} == set(grid) and len(res.history) == 3 * len(grid) * len(seeds)
 
 
+def test_refits_from_scratch_with_uniform_weights_are_the_bc_start(pd_expert):
+    """warm_start = False: each refit is a fresh fit of the aggregated loss from the BC start's
+    initialisation, so with α = 0 (uniform weights) every iterate is the BC start bit for bit —
+    the α = 0 candidate is BC, as in the paper — while α = 1 still changes the policy."""
+    seeds = [0, 1]
+    demos = _demos(pd_expert, seeds)
+    cfg = IterativeConfig(alpha_grid=(0.0, 1.0), warm_start=False, **GRID_KW)
+    res = train_alice_cov_iterative(demos, "CartPole-v1", SPACE, cfg, seeds, env_kwargs=KW, progress=False)
+    start = train_alice_cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(alpha=0.0, iterations=0, episodes=3,
+                                      bc=SMALL), seeds, env_kwargs=KW, progress=False)
+    for m in range(len(seeds)):
+        _same_actions(res.also_evaluate[m]["alpha_0"], start.policies[m])
+    alone = train_alice_cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(alpha=0.0, warm_start=False, **GRID_KW),
+                                      seeds, env_kwargs=KW, progress=False)
+    for info in alone.info:  # every iterate is the same policy: the same held-out loss at iterates 0, 1, 2
+        assert len(info["iterate_val"]) == 3 and len(set(info["iterate_val"])) == 1
+    warm = train_alice_cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(alpha_grid=(0.0, 1.0), **GRID_KW), seeds,
+                                     env_kwargs=KW, progress=False)
+    assert any(i["alpha_iterates"] != j["alpha_iterates"] or i["alpha_returns"] != j["alpha_returns"]
+               for i, j in zip(res.info, warm.info))
+
+
 def test_alpha_grid_return_rule_and_checks(pd_expert):
     demos = _demos(pd_expert, [0])
     cfg = IterativeConfig(alpha_grid=(0.0, 1.0), alpha_selection="return", **GRID_KW)

@@ -9,7 +9,7 @@
         if i == N: stop
         aggregate: W ← mean(w₀ … wᵢ)   — the average of all iterations' weighted losses
                                           Σⱼ mean_rows(wⱼ ℓ) / (i+1) = mean_rows(W ℓ)
-        π̂ⁱ⁺¹ ← fit cov(base) with weights W, warm-started from π̂ⁱ
+        π̂ⁱ⁺¹ ← fit cov(base) with weights W, warm-started from π̂ⁱ (or afresh: ``warm_start``)
     return the iterate chosen by ``selection``
 
 Every seed is one member of a seed-batched fit (``fit_policies``); roll-outs and ratio fits are
@@ -78,7 +78,11 @@ class IterativeConfig(CovConfig):
     episodes: int = 10
     """Learner roll-out episodes per iteration and seed (the sample of d_π̂ⁱ)."""
     iter_steps: int | None = None
-    """Gradient steps of each warm-started refit (None: the BC budget ``bc.fit.steps``)."""
+    """Gradient steps of each refit (None: the BC budget ``bc.fit.steps``)."""
+    warm_start: bool = True
+    """Refit from the previous iterate (True) or from the BC start's initialisation (False: each
+    refit is a fresh fit of the aggregated weighted loss, so with uniform weights — α = 0, or a
+    ratio that is flat on the expert rows — every iterate is the BC start bit for bit)."""
     time_feature: bool = False
     """Append t / T to the ratio input (a time-aware ratio for a stationary policy)."""
     selection: str = "val-weighted"
@@ -223,7 +227,7 @@ def train_alice_cov_iterative(
         W = np.mean(W_hist, axis=0)
         return fit_policies(pool.X, pool.Y, [pool.train_idx[mem.index] for mem in members],
                             [pool.val_idx[mem.index] for mem in members], [mem.seed for mem in members], pcfg, space,
-                            refit_cfg, weights=W, init=policies, loss=loss, progress=progress,
+                            refit_cfg, weights=W, init=policies if cfg.warm_start else None, loss=loss, progress=progress,
                             desc=f"alice-cov: refit {i + 1}").policies
 
     iterates = run_iterates([start.policies[mem.index] for mem in members], cfg.iterations, score, refit)
