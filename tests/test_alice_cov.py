@@ -293,6 +293,31 @@ def test_refits_from_scratch_with_uniform_weights_are_the_bc_start(pd_expert):
                for i, j in zip(res.info, warm.info))
 
 
+def test_the_coverage_gate_returns_the_bc_start_where_the_demonstrations_cover_nothing(pd_expert):
+    """Demonstrations that are one path repeated (the Hard construction) leave the learner's own
+    states uncovered: with min_coverage the seed returns the BC start (iterate 0, α = 0) and says
+    so; without it, the usual selection runs. Ordinary demonstrations cover the BC start's states."""
+    seeds = [0, 1]
+    one_path = [[rollout("CartPole-v1", pd_expert, 1, seed=7, env_kwargs=KW, record_states=True)[0]] * 5 for _ in seeds]
+    kw = dict(alpha_grid=(0.0, 1.0), **GRID_KW)
+    gated = train_alice_cov_iterative(one_path, "CartPole-v1", SPACE, IterativeConfig(min_coverage=0.5, **kw), seeds,
+                                      env_kwargs=KW, progress=False)
+    free = train_alice_cov_iterative(one_path, "CartPole-v1", SPACE, IterativeConfig(**kw), seeds, env_kwargs=KW,
+                                     progress=False)
+    start = train_alice_cov_iterative(one_path, "CartPole-v1", SPACE, IterativeConfig(alpha=0.0, iterations=0, episodes=3,
+                                      bc=SMALL), seeds, env_kwargs=KW, progress=False)
+    for m, info in enumerate(gated.info):
+        assert info["coverage"] < 0.5 and info["coverage_gate"] is True
+        assert info["selected_iterate"] == 0 and info["alpha_selected"] == 0.0
+        _same_actions(gated.policies[m], start.policies[m])
+        assert free.info[m]["coverage_gate"] is False and free.info[m]["coverage"] == info["coverage"]
+    covered = train_alice_cov_iterative(_demos(pd_expert, seeds), "CartPole-v1", SPACE, IterativeConfig(min_coverage=0.5, **kw),
+                                        seeds, env_kwargs=KW, progress=False)
+    assert all(i["coverage"] > 0.5 and not i["coverage_gate"] for i in covered.info), [i["coverage"] for i in covered.info]
+    with pytest.raises(ValueError, match="min_coverage"):
+        IterativeConfig(min_coverage=1.5).check()
+
+
 def test_alpha_grid_return_rule_and_checks(pd_expert):
     demos = _demos(pd_expert, [0])
     cfg = IterativeConfig(alpha_grid=(0.0, 1.0), alpha_selection="return", **GRID_KW)
@@ -333,7 +358,8 @@ def test_runner_alpha_grid_rows_evaluate_every_candidate():
 
 def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
     """``alice`` (the recommended default) is ALICE-Cov iterative with α ∈ {0, 0.5, 1} picked per
-    seed by the query-free criterion: the same row, field for field, as alice-cov with that grid."""
+    seed by the query-free criterion, refits from scratch and the coverage gate at 0.5: the same
+    row, field for field, as alice-cov with those params."""
     from dataclasses import replace
 
     from alice_il.experiments import runner
@@ -341,9 +367,11 @@ def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
     cfg = RunConfig(algo="alice", demos=3, steps=100, eval_episodes=2, heldout=1, max_steps=30, hidden=(16,),
                     expert="alice_il.experts.scripted:cartpole", params={"iterations": 1, "episodes": 2})
     row = runner.run_cell(cfg, [0, 1], store=None, progress=False)
-    ref = runner.run_cell(replace(cfg, algo="alice-cov", params={**cfg.params, "alpha_grid": [0.0, 0.5, 1.0]}),
+    ref = runner.run_cell(replace(cfg, algo="alice-cov", params={**cfg.params, "alpha_grid": [0.0, 0.5, 1.0],
+                                                                   "warm_start": False, "min_coverage": 0.5}),
                           [0, 1], store=None, progress=False)
-    same = ("return_mean", "mismatch", "alpha_selected", "alpha_criteria", "alpha_returns", "expert_queries")
+    same = ("return_mean", "mismatch", "alpha_selected", "alpha_criteria", "alpha_returns", "expert_queries",
+            "coverage", "coverage_gate")
     for a, b in zip(row, ref):
         assert a["algo"] == "alice" and a["alpha_candidates"] == [0.0, 0.5, 1.0]
         assert {k: a[k] for k in same} == {k: b[k] for k in same}

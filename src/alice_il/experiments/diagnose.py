@@ -27,13 +27,13 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from alice_il import seeds as streams
 from alice_il.algorithms.bc import BCConfig, train_bc
 from alice_il.algorithms.fit import split_by_trajectory
 from alice_il.data import RandomPolicy, rollout
 from alice_il.density import make_estimator
+from alice_il.density.support import coverage
 from alice_il.envs import Space
 from alice_il.metrics import evaluate, heldout_error, mismatch, normalized_score
 from alice_il.types import DataError, Trajectory
@@ -83,14 +83,6 @@ def _features(trajs: list[Trajectory]) -> np.ndarray:
     if all(tr.states is not None for tr in trajs):
         return np.concatenate([tr.states for tr in trajs])  # type: ignore[misc]
     return np.concatenate([tr.obs for tr in trajs]).astype(np.float64)
-
-
-def coverage(learner: np.ndarray, train: np.ndarray, heldout: np.ndarray) -> float:
-    mu, sd = train.mean(0), train.std(0)
-    sd = np.where(sd < 1e-9, 1.0, sd)
-    tree = cKDTree((train - mu) / sd)
-    thresh = float(np.quantile(tree.query((heldout - mu) / sd)[0], 0.99))
-    return float(np.mean(tree.query((learner - mu) / sd)[0] <= thresh))
 
 
 def ratio_bound(learner: np.ndarray, expert: np.ndarray, seed: int = 0) -> tuple[float, tuple[float, float]]:

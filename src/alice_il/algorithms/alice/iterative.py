@@ -61,6 +61,7 @@ from alice_il.algorithms.fit import fit_policies
 from alice_il.algorithms.iterates import run_iterates, select_iterate
 from alice_il.data import rollout
 from alice_il.density import WeightStats, weight_stats, weights
+from alice_il.density.support import coverage
 from alice_il.envs import Space
 from alice_il.policies import LearnerPolicy, imitation_loss
 from alice_il.types import Policy, Trajectory
@@ -87,6 +88,11 @@ class IterativeConfig(CovConfig):
     """Append t / T to the ratio input (a time-aware ratio for a stationary policy)."""
     selection: str = "val-weighted"
     """Which iterate to return: val-weighted | val | return | last (see module docstring)."""
+    min_coverage: float = 0.0
+    """Coverage gate (0: off): when less than this fraction of the BC start's roll-out states lie
+    within the demonstrations' support (``alice_il.density.support.coverage`` of the ratio inputs,
+    the support radius set by the seed's held-out expert rows), the seed returns the BC start —
+    the Hard regime, where reweighting the expert's samples cannot supply what they never cover."""
     alpha_grid: tuple[float, ...] | None = None
     """Candidate α values, increasing, the first 0 (BC's weights): one run per candidate and seed,
     each seed returns the candidate chosen by ``alpha_selection``. None: the single ``alpha``."""
@@ -110,6 +116,10 @@ class IterativeConfig(CovConfig):
         if self.iter_steps is not None:
             check_range("iter_steps", self.iter_steps, 1, 100_000_000, integer=True)
         check_range("alpha_eval", self.alpha_eval, 0, None)
+        check_range("min_coverage", self.min_coverage, 0, 1)
+        if self.min_coverage > 0 and self.bc.val_fraction <= 0:
+            raise ValueError(f"min_coverage = {self.min_coverage} sets the support radius from held-out demonstrations, "
+                             "but val_fraction is 0: set val_fraction > 0 (e.g. 0.2) or min_coverage = 0")
         check_choice("alpha_selection", self.alpha_selection, ALPHA_SELECTIONS)
         if self.bc.val_fraction <= 0 and (self.selection.startswith("val") or
                                           (self.alpha_grid is not None and self.alpha_selection == "val-weighted")):
@@ -173,6 +183,7 @@ class _Member:
     val_c: list[float] = field(default_factory=list)  # with alpha_grid: the criterion (weights r̂**alpha_eval)
     stats: list[WeightStats] = field(default_factory=list)
     env_steps: int = 0
+    coverage: float = math.nan  # of the BC start's roll-out states by the member's demonstrations
 
 
 def train_alice_cov_iterative(
@@ -217,6 +228,8 @@ def train_alice_cov_iterative(
             W_i[r, mem.rows], ratio, st = cov_weights(lx, ex_x[mem.rows], replace(cfg, alpha=mem.alpha),
                                                       seed=streams.reset_seed(mem.seed, "cov-ratio", i))
             _record(mem, trajs, st, policy, pool, W_i[r], _criterion_weights(ratio, mem, cfg))
+            if i == 0 and len(mem.val):
+                mem.coverage = coverage(lx, ex_x[pool.train_idx[mem.index]], ex_x[mem.val])
             history.append(_history_row(i, mem, st, len(lx), time.perf_counter() - t0, cfg.alpha_grid is not None))
         if i < cfg.iterations:
             W_hist.append(W_i)
@@ -295,8 +308,12 @@ def _results(members: list[_Member], iterates: list[list[LearnerPolicy]], aggs: 
         runs = list(range(m * K, (m + 1) * K))
         chosen = [_selected(members[r], cfg.selection) for r in runs]
         k = 0 if cfg.alpha_grid is None else _pick_alpha([members[r] for r in runs], chosen, cfg.alpha_selection)
+        uncovered = members[runs[0]].coverage < cfg.min_coverage  # NaN (no held-out rows) is never below
+        if uncovered:  # the coverage gate: the BC start (iterate 0 of the first candidate, α = 0 with a grid)
+            k, chosen[0] = 0, 0
         r, c = runs[k], chosen[k]
-        info = _info(members[r], c, cfg.selection, aggs[r])
+        info = _info(members[r], c, cfg.selection, aggs[r]) | {"coverage": float(members[r].coverage),
+                                                               "coverage_gate": bool(uncovered)}
         if cfg.alpha_grid is not None:
             info |= _grid_info([members[j] for j in runs], chosen, k, cfg)
             also.append({f"alpha_{members[j].alpha:g}": iterates[chosen[i]][j] for i, j in enumerate(runs)})
