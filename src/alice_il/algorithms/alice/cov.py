@@ -10,12 +10,12 @@ from alice_il.algorithms.alice.iterative import IterativeConfig, train_alice_cov
 from alice_il.algorithms.api import Trained, TrainInputs, TrainResult, algorithm
 
 
-def _needs(cfg: Any) -> frozenset[str]:
+def needs(cfg: Any) -> frozenset[str]:
     state = isinstance(cfg, ForwardConfig) or cfg.ratio_on == "state"  # forward restores roll-in checkpoints
     return frozenset({"demos", "sim_state"} if state else {"demos"})
 
 
-@algorithm("alice-cov", config=IterativeConfig, needs={"demos"}, needs_for=_needs,
+@algorithm("alice-cov", config=IterativeConfig, needs={"demos"}, needs_for=needs,
            variants={"iterative": IterativeConfig, "forward": ForwardConfig},
            no_state_hint="use the iterative variant with --param ratio_on=obs (a density ratio on observations)",
            val_fraction=0.2)
@@ -24,6 +24,12 @@ def train(task: TrainInputs, cfg: IterativeConfig | ForwardConfig) -> TrainResul
     fn = train_alice_cov_forward if isinstance(cfg, ForwardConfig) else train_alice_cov_iterative
     res = fn(task.demos, task.env_id, task.space, cfg, task.seeds, env_kwargs=task.env_kwargs,  # type: ignore[arg-type]
              progress=task.progress)
-    also = res.also_evaluate or [{} for _ in res.policies]  # alpha_grid: every candidate, on the same episodes
+    return train_result(res)
+
+
+def train_result(res: Any) -> TrainResult:
+    """An ALICE-Cov result as the contract's ``TrainResult`` (with alpha_grid: every candidate
+    evaluated on the row's own episodes)."""
+    also = res.also_evaluate or [{} for _ in res.policies]
     return TrainResult([Trained(p, dict(info), dict(a)) for p, info, a in zip(res.policies, res.info, also)],
                        res.history)

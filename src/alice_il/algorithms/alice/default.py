@@ -18,8 +18,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from alice_il.algorithms.alice.cov import needs, train_result
 from alice_il.algorithms.alice.iterative import IterativeConfig, train_alice_cov_iterative
-from alice_il.algorithms.api import Trained, TrainInputs, TrainResult, algorithm
+from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 
 
 @dataclass(frozen=True)
@@ -34,11 +35,7 @@ class AliceConfig(IterativeConfig):
     """Below this coverage of the BC start's roll-out states by the demonstrations: the BC start."""
 
 
-def _needs(cfg: AliceConfig) -> frozenset[str]:
-    return frozenset({"demos", "sim_state"} if cfg.ratio_on == "state" else {"demos"})
-
-
-@algorithm("alice", config=AliceConfig, needs={"demos"}, needs_for=_needs,
+@algorithm("alice", config=AliceConfig, needs={"demos"}, needs_for=needs,
            no_state_hint="use --param ratio_on=obs (a density ratio on observations)", val_fraction=0.2)
 def train(task: TrainInputs, cfg: AliceConfig) -> TrainResult:
     """ALICE (recommended default): ALICE-Cov iterative, α ∈ {0, 0.5, 1} by validation, BC where uncovered."""
@@ -46,6 +43,4 @@ def train(task: TrainInputs, cfg: AliceConfig) -> TrainResult:
                                     progress=task.progress)
     for p in res.policies:
         p.info["algo"] = "alice"
-    also = res.also_evaluate or [{} for _ in res.policies]
-    return TrainResult([Trained(p, dict(info), dict(a)) for p, info, a in zip(res.policies, res.info, also)],
-                       res.history)
+    return train_result(res)

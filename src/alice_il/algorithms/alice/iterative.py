@@ -228,7 +228,7 @@ def train_alice_cov_iterative(
             W_i[r, mem.rows], ratio, st = cov_weights(lx, ex_x[mem.rows], replace(cfg, alpha=mem.alpha),
                                                       seed=streams.reset_seed(mem.seed, "cov-ratio", i))
             _record(mem, trajs, st, policy, pool, W_i[r], _criterion_weights(ratio, mem, cfg))
-            if i == 0 and len(mem.val):
+            if i == 0 and mem.alpha == cfg.alphas[0] and len(mem.val):  # a seed's candidates share the BC start
                 mem.coverage = coverage(lx, ex_x[pool.train_idx[mem.index]], ex_x[mem.val])
             history.append(_history_row(i, mem, st, len(lx), time.perf_counter() - t0, cfg.alpha_grid is not None))
         if i < cfg.iterations:
@@ -308,12 +308,12 @@ def _results(members: list[_Member], iterates: list[list[LearnerPolicy]], aggs: 
         runs = list(range(m * K, (m + 1) * K))
         chosen = [_selected(members[r], cfg.selection) for r in runs]
         k = 0 if cfg.alpha_grid is None else _pick_alpha([members[r] for r in runs], chosen, cfg.alpha_selection)
-        uncovered = members[runs[0]].coverage < cfg.min_coverage  # NaN (no held-out rows) is never below
+        cov_ = members[runs[0]].coverage  # computed on the seed's first candidate (all share the BC start)
+        uncovered = cov_ < cfg.min_coverage  # NaN (no held-out rows) is never below
         if uncovered:  # the coverage gate: the BC start (iterate 0 of the first candidate, α = 0 with a grid)
             k, chosen[0] = 0, 0
         r, c = runs[k], chosen[k]
-        info = _info(members[r], c, cfg.selection, aggs[r]) | {"coverage": float(members[r].coverage),
-                                                               "coverage_gate": bool(uncovered)}
+        info = _info(members[r], c, cfg.selection, aggs[r]) | {"coverage": float(cov_), "coverage_gate": bool(uncovered)}
         if cfg.alpha_grid is not None:
             info |= _grid_info([members[j] for j in runs], chosen, k, cfg)
             also.append({f"alpha_{members[j].alpha:g}": iterates[chosen[i]][j] for i, j in enumerate(runs)})
