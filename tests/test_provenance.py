@@ -76,7 +76,7 @@ def test_every_row_records_its_provenance(tmp_path: Path, capsys: pytest.Capture
     bc = [r for r in rows if r["algo"] == "bc"]
     assert len(bc) == 2
     for r in bc:
-        assert r["code_digest"] == provenance.code_digest()
+        assert r["code_digest"] == provenance.code_digest("bc")
         assert r["expert_digest"] and r["demos_digest"] and r["platform"]["cpu"]
     assert bc[0]["demos_digest"] != bc[1]["demos_digest"]  # each seed has its own demonstrations
     capsys.readouterr()
@@ -85,12 +85,25 @@ def test_every_row_records_its_provenance(tmp_path: Path, capsys: pytest.Capture
 def test_code_digest_follows_result_affecting_source(tmp_path: Path) -> None:
     root = tmp_path / "alice_il"
     shutil.copytree(provenance.PACKAGE, root, ignore=shutil.ignore_patterns("__pycache__", "zoo"))
-    before = provenance.code_digest(root)
+    digest = provenance.code_digest.__wrapped__
+    algos = ("bc", "dagger", "alice", "alice-fail")
+
+    def digests() -> dict[str | None, str]:
+        return {a: digest(a, root) for a in (None, *algos)}
+
+    before = digests()
+    assert len(set(before.values())) == len(before)  # each algorithm's rows have their own digest
     (root / "experiments" / "report.py").write_text("# the report cannot change a row\n")
-    assert provenance.code_digest.__wrapped__(root) == before
     fit = root / "algorithms" / "fit.py"
-    fit.write_text(fit.read_text().replace("eval_every: int = 1_000", "eval_every: int = 500"))
-    assert provenance.code_digest.__wrapped__(root) != before
+    text = fit.read_text()
+    fit.write_text(text.replace('"""', '"""Edited documentation. ', 1) + "\n# a comment\n")
+    assert digests() == before  # documentation and comments change no row
+    fail = root / "algorithms" / "alice" / "fail_loss.py"
+    fail.write_text(fail.read_text() + "\nX = 1\n")
+    after = digests()
+    assert [a for a in before if after[a] != before[a]] == [None, "alice-fail"]  # BC's rows stay valid
+    fit.write_text(text.replace("eval_every: int = 1_000", "eval_every: int = 500"))
+    assert all(v != after[a] for a, v in digests().items())  # the runner imports fit: every row changes
 
 
 def test_code_change_reruns_and_reuse_stale_marks_the_rows(tmp_path: Path, capsys: pytest.CaptureFixture[str],
@@ -100,7 +113,7 @@ def test_code_change_reruns_and_reuse_stale_marks_the_rows(tmp_path: Path, capsy
     calls = _count_trainings(monkeypatch)
     _bench(suite, out)
     assert calls == []  # same code: every row comes from the store
-    monkeypatch.setattr(runner, "code_digest", lambda: "0123456789abcdef")  # "the code changed"
+    monkeypatch.setattr(runner, "code_digest", lambda algo=None: "0123456789abcdef")  # "the code changed"
     _bench(suite, out, "--reuse-stale")
     assert calls == []
     report = (out / "report.md").read_text()

@@ -270,9 +270,10 @@ def _cmd_run(a: argparse.Namespace) -> int:
 
 def _cmd_algos(a: argparse.Namespace) -> int:
     from alice_il.algorithms import api
+    from alice_il.experiments.provenance import code_digest
 
     specs = [api.resolve(n) for n in (a.names or algo_names())]
-    print("\n\n".join(api.describe(s) for s in specs))
+    print("\n\n".join(f"{api.describe(s)}\n    code digest of its rows: {code_digest(s.name)}" for s in specs))
     return 0
 
 
@@ -280,7 +281,7 @@ def _version() -> str:
     from alice_il import __version__
     from alice_il.experiments.provenance import code_digest
 
-    return f"alice-il {__version__} (code digest {code_digest()})"
+    return f"alice-il {__version__} (code digest {code_digest()}; a row's own: alice-il algos)"
 
 
 def _cmd_bench(a: argparse.Namespace) -> int:

@@ -220,9 +220,10 @@ def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: bool
     desc = suite.description
     stale = [r for r in rows if r.get("stale")]
     if stale:
-        digests = sorted({str(r.get("code_digest")) for r in stale})
+        digests = sorted({f"{r.get('algo')} {r.get('code_digest')}" for r in stale})
+        now = sorted({f"{r.get('algo')} {code_digest(str(r.get('algo')))}" for r in stale})
         desc += (f"\n\n**{len(stale)} of {len(rows)} rows are stale** (reused with `--reuse-stale` from other code or "
-                 f"another expert: code {', '.join(digests)}; this code is {code_digest()}).")
+                 f"another expert: code {', '.join(digests)}; this code is {', '.join(now)}).")
     if partial and missing:
         desc += "\n\n**Partial report** (written with `--report-only`): cells not yet run or incomplete:\n\n" + "\n".join(missing)
     atomic_write_text(out_dir / "report.md", markdown(rows, f"Suite `{suite.name}`", desc, wall_s=wall_s))

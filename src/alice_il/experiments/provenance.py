@@ -1,17 +1,24 @@
 """What made a results row: the code, the libraries, the platform, the demonstrations.
 
-``code_digest()`` hashes the package source that can change a row's numbers — every ``.py``
-file under ``src/alice_il`` except the ones listed in ``NOT_RESULT_AFFECTING`` (the command
-line, suite orchestration, the store, the report, this module, expert *training*) — together
-with the alice-il version and the versions of the numerical libraries a row goes through. A
-row's key includes it (and the expert's content digest, ``alice_il.experts.digest``), so a
-row is never reused for other code or another expert. The platform (CPU model, thread count)
-is recorded in every row but is not part of the key: bit-identical rows are promised on one
-machine type and torch build, with one thread per worker.
+``code_digest(algo)`` hashes the package source that can change the numbers of a row of
+algorithm ``algo``: every ``.py`` file under ``src/alice_il`` except the ones listed in
+``NOT_RESULT_AFFECTING`` (the command line, suite orchestration, the store, the report, this
+module, expert *training*) and except the files under ``algorithms/`` that neither ``algo``'s
+module nor any file outside ``algorithms/`` imports (statically, transitively, package
+``__init__`` files included) — so editing ALICE-FAIL leaves BC's rows valid, editing the
+fitting code (imported by the runner) invalidates every row. Each file enters as its syntax
+tree with docstrings removed (comments are not in it), so a documentation edit changes no
+digest. The alice-il version and the versions of the numerical libraries a row goes through
+are hashed too. ``code_digest()`` (no algorithm, or a plug-in) covers every result-affecting
+file. A row's key includes it (and the expert's content digest, ``alice_il.experts.digest``),
+so a row is never reused for other code or another expert. The platform (CPU model, thread
+count) is recorded in every row but is not part of the key: bit-identical rows are promised on
+one machine type and torch build, with one thread per worker.
 """
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import importlib.metadata
@@ -38,6 +45,9 @@ NOT_RESULT_AFFECTING = frozenset({
     "experts/recipes.py",
 })
 
+#: The module that makes every row (its imports count for every algorithm).
+RUNNER = "alice_il.experiments.runner"
+
 #: Libraries whose versions are part of the digest.
 LIBRARIES = ("torch", "numpy", "gymnasium", "stable-baselines3", "mujoco", "scipy")
 
@@ -59,13 +69,86 @@ def result_sources(root: Path = PACKAGE) -> list[Path]:
 
 
 @functools.cache
-def code_digest(root: Path = PACKAGE) -> str:
-    """16 hex digits over the result-affecting source, the version and the library versions."""
+def code_digest(algo: str | None = None, root: Path = PACKAGE) -> str:
+    """16 hex digits over the source that can change a row of built-in algorithm ``algo`` (None or
+    a plug-in: every result-affecting file), the version and the library versions."""
     h = hashlib.sha256()
-    for f in result_sources(root):
-        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    for f in algorithm_sources(algo, root):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + _normalised(f) + b"\0")
     h.update(repr((__version__, sorted(library_versions().items()))).encode())
     return h.hexdigest()[:16]
+
+
+def algorithm_sources(algo: str | None, root: Path = PACKAGE) -> list[Path]:
+    """The result-affecting files of a row of ``algo`` (module docstring), sorted."""
+    files = result_sources(root)
+    module = _builtin_module(algo)
+    if module is None:
+        return files
+    algorithms = root / "algorithms"
+    used = _closure([RUNNER, module], root)
+    return [f for f in files if algorithms not in f.parents or f in used]
+
+
+def _builtin_module(algo: str | None) -> str | None:
+    if algo is None or ":" in algo:
+        return None
+    from alice_il.algorithms import api
+
+    source = api.resolve(algo).source.split(":", 1)[0]
+    return source if source.startswith("alice_il.") else None
+
+
+def _module_file(name: str, root: Path) -> Path | None:
+    rel = Path(*name.split(".")[1:])
+    if not rel.parts:
+        return root / "__init__.py"
+    for f in (root / rel.with_suffix(".py"), root / rel / "__init__.py"):
+        if f.is_file():
+            return f
+    return None
+
+
+def _closure(modules: list[str], root: Path) -> set[Path]:
+    """Files of ``modules`` and of every package module they import, with their packages' ``__init__``."""
+    seen: set[Path] = set()
+    todo = list(modules)
+    while todo:
+        name = todo.pop()
+        parts = name.split(".")
+        for i in range(1, len(parts) + 1):  # importing a.b.c runs a/__init__ and a/b/__init__ first
+            f = _module_file(".".join(parts[:i]), root)
+            if f is not None and f not in seen:
+                seen.add(f)
+                todo.extend(_imports(f, ".".join(parts[:i]), f.name == "__init__.py"))
+    return seen
+
+
+def _imports(f: Path, module: str, is_package: bool) -> list[str]:
+    """The ``alice_il`` modules file ``f`` (module ``module``) imports anywhere in its body."""
+    package = module if is_package else module.rpartition(".")[0]
+    out: list[str] = []
+    for node in ast.walk(ast.parse(f.read_bytes())):
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            out += [base] + [f"{base}.{a.name}" for a in node.names]
+    return [m for m in out if m == "alice_il" or m.startswith("alice_il.")]
+
+
+def _normalised(f: Path) -> bytes:
+    """File ``f``'s syntax tree without docstrings: comments and documentation do not count."""
+    tree = ast.parse(f.read_bytes())
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+                node.body = node.body[1:] or [ast.Pass()]
+    return ast.dump(tree).encode()
 
 
 @functools.cache

@@ -147,13 +147,13 @@ def _expert_digest_of(spec: str | None, env_id: str) -> str | None:
 def cell_keys(cfg: RunConfig, seeds: Sequence[int], expert: Any = None) -> dict[int, str]:
     """Row keys of a cell's seeds (``expert``: the loaded expert, or loaded from ``cfg.expert``)."""
     digest = expert_digest(expert) if expert is not None else _expert_digest_of(cfg.expert, cfg.env)
-    code, plugins = code_digest(), plugin_digests(cfg)
+    code, plugins = code_digest(cfg.algo), plugin_digests(cfg)
     return {int(s): row_key(to_dict(replace(cfg, seed=int(s))), code, digest, plugins) for s in seeds}
 
 
 def refs_key(cfg: RunConfig, expert_digest_: str | None) -> str:
     """Cache key of a cell's reference returns: env, knobs, the expert's content, code, episodes."""
-    return stable_hash({"env": cfg.env, "kw": env_kwargs_of(cfg), "expert": expert_digest_, "code": code_digest(),
+    return stable_hash({"env": cfg.env, "kw": env_kwargs_of(cfg), "expert": expert_digest_, "code": code_digest("expert"),
                         "n": cfg.eval_episodes})
 
 
@@ -291,7 +291,7 @@ def _run_seeds(cfg: RunConfig, todo: list[int], store: Store | None, suite: str 
     if log_root is not None and result.history:
         write_history(log_root / f"{cfg.env.replace('/', '_').replace(':', '_')}-{cfg.algo.replace(':', '_')}-"
                       f"{stable_hash(cfg.cell())}", result.history)
-    provenance = {"version": __version__, "code_digest": code_digest(), "expert_id": expert.id,
+    provenance = {"version": __version__, "code_digest": code_digest(cfg.algo), "expert_id": expert.id,
                   "expert_digest": expert_digest(expert), "platform": platform_info(), **plugin_record(cfg, spec)}
     out = []
     for i, (s, trained) in enumerate(zip(todo, result.members)):
