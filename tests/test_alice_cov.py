@@ -318,6 +318,38 @@ def test_the_coverage_gate_returns_the_bc_start_where_the_demonstrations_cover_n
         IterativeConfig(min_coverage=1.5).check()
 
 
+def test_refit_all_makes_the_bc_start_the_library_bc_and_refits_iterates_on_every_row(pd_expert):
+    """refit_all: the held-out trajectories choose (α, iterate) only. Where the gate (or the choice)
+    returns the BC start, the seed's policy is the library's BC on all its demonstrations, bit for
+    bit; a chosen iterate i ≥ 1 is fitted again on every row, so it differs from the 80% iterate
+    while the choice itself (criteria, α, iterate) is unchanged. It needs warm_start = False."""
+    from dataclasses import replace
+
+    seeds = [0, 1]
+    one_path = [[rollout("CartPole-v1", pd_expert, 1, seed=7, env_kwargs=KW, record_states=True)[0]] * 5 for _ in seeds]
+    kw = dict(alpha_grid=(0.0, 1.0), warm_start=False, **GRID_KW)
+    gated = train_alice_cov_iterative(one_path, "CartPole-v1", SPACE, IterativeConfig(min_coverage=0.5, refit_all=True, **kw),
+                                      seeds, env_kwargs=KW, progress=False)
+    bc = train_bc(one_path, SPACE, replace(SMALL, val_fraction=0.0), seeds, progress=False)
+    for m, info in enumerate(gated.info):
+        assert info["coverage_gate"] is True and info["refit_all"] is True
+        _same_actions(gated.policies[m], bc.policies[m])
+    demos = _demos(pd_expert, seeds)
+    grid = dict(alpha_grid=(0.0, 1.0), warm_start=False, iterations=2, episodes=3, bc=SMALL)
+    picked = train_alice_cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(**grid), seeds, env_kwargs=KW,
+                                       progress=False)
+    full = train_alice_cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(refit_all=True, **grid), seeds,
+                                     env_kwargs=KW, progress=False)
+    obs = np.random.default_rng(0).normal(size=(256, 4)).astype(np.float32)
+    for m in range(len(seeds)):
+        same = ("alpha_criteria", "alpha_selected", "selected_iterate", "iterate_returns")
+        assert {k: picked.info[m][k] for k in same} == {k: full.info[m][k] for k in same}
+        logits = [p.model(torch.from_numpy((obs - p.mean) / p.std)[None])[0] for p in (picked.policies[m], full.policies[m])]
+        assert not torch.equal(*logits)  # one more fit, on the held-out trajectories too
+    with pytest.raises(ValueError, match="warm_start"):
+        IterativeConfig(refit_all=True).check()
+
+
 def test_alpha_grid_return_rule_and_checks(pd_expert):
     demos = _demos(pd_expert, [0])
     cfg = IterativeConfig(alpha_grid=(0.0, 1.0), alpha_selection="return", **GRID_KW)
@@ -358,8 +390,8 @@ def test_runner_alpha_grid_rows_evaluate_every_candidate():
 
 def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
     """``alice`` (the recommended default) is ALICE-Cov iterative with α ∈ {0, 0.5, 1} picked per
-    seed by the query-free criterion, refits from scratch and the coverage gate at 0.5: the same
-    row, field for field, as alice-cov with those params."""
+    seed by the query-free criterion, refits from scratch, the coverage gate at 0.5 and the choice
+    refitted on all demonstrations: the same row, field for field, as alice-cov with those params."""
     from dataclasses import replace
 
     from alice_il.experiments import runner
@@ -368,10 +400,11 @@ def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
                     expert="alice_il.experts.scripted:cartpole", params={"iterations": 1, "episodes": 2})
     row = runner.run_cell(cfg, [0, 1], store=None, progress=False)
     ref = runner.run_cell(replace(cfg, algo="alice-cov", params={**cfg.params, "alpha_grid": [0.0, 0.5, 1.0],
-                                                                   "warm_start": False, "min_coverage": 0.5}),
+                                                                   "warm_start": False, "min_coverage": 0.5,
+                                                                   "refit_all": True}),
                           [0, 1], store=None, progress=False)
     same = ("return_mean", "mismatch", "alpha_selected", "alpha_criteria", "alpha_returns", "expert_queries",
-            "coverage", "coverage_gate")
+            "coverage", "coverage_gate", "refit_all")
     for a, b in zip(row, ref):
         assert a["algo"] == "alice" and a["alpha_candidates"] == [0.0, 0.5, 1.0]
         assert {k: a[k] for k in same} == {k: b[k] for k in same}

@@ -39,6 +39,10 @@ all candidates; with each candidate's own α, α = 0 would be scored by the unwe
 loss, which is systematically the smallest, and would win by construction. Nothing in training
 or in this choice uses an expert query or the reward (``alpha_selection="return"`` is a labelled
 diagnostic with reward access). The choice is per seed, so a row never depends on other seeds.
+
+**Refit on everything** (``refit_all``, with ``warm_start = False``): the held-out trajectories
+serve the choice of (α, iterate) only; the returned policy is then fitted again on all of the
+seed's demonstrations with that iterate's weights (uniform for the BC start: the library's BC).
 """
 
 from __future__ import annotations
@@ -54,16 +58,16 @@ import torch
 from tqdm.auto import tqdm
 
 from alice_il import seeds as streams
-from alice_il.algorithms.alice.losses import base, cov
+from alice_il.algorithms.alice.losses import Loss, base, cov
 from alice_il.algorithms.alice.ratio import CovConfig, cov_weights, expert_rows, ratio_inputs, trajectory_rows
 from alice_il.algorithms.bc import BCConfig, Pool, held_out_bc
-from alice_il.algorithms.fit import fit_policies
+from alice_il.algorithms.fit import FitConfig, fit_policies
 from alice_il.algorithms.iterates import run_iterates, select_iterate
 from alice_il.data import rollout
 from alice_il.density import WeightStats, weight_stats, weights
 from alice_il.density.support import coverage
 from alice_il.envs import Space
-from alice_il.policies import LearnerPolicy, imitation_loss
+from alice_il.policies import LearnerPolicy, PolicyConfig, imitation_loss
 from alice_il.types import Policy, Trajectory
 
 SELECTIONS = ("val-weighted", "val", "return", "last")
@@ -102,6 +106,11 @@ class IterativeConfig(CovConfig):
     alpha_selection: str = "val-weighted"
     """With ``alpha_grid``: "val-weighted" (no reward: the lowest criterion) or "return" (a
     diagnostic with reward access: the highest roll-out return of the candidate's iterate)."""
+    refit_all: bool = False
+    """After the selection, fit the chosen iterate's weighted loss again on *all* the seed's
+    demonstrations, the held-out ones included (select on validation, then train on everything):
+    the BC start — chosen, or returned by the coverage gate — becomes the library's BC bit for bit,
+    an iterate i ≥ 1 a fresh fit of its aggregated weights on every row. Needs ``warm_start = False``."""
     bc: BCConfig = field(default_factory=held_out_bc)
     """Learner settings; 20% of the demonstration trajectories held out for the selection rules."""
     """The learner class, the optimisation settings and the validation split (set by the caller)."""
@@ -121,6 +130,9 @@ class IterativeConfig(CovConfig):
             raise ValueError(f"min_coverage = {self.min_coverage} sets the support radius from held-out demonstrations, "
                              "but val_fraction is 0: set val_fraction > 0 (e.g. 0.2) or min_coverage = 0")
         check_choice("alpha_selection", self.alpha_selection, ALPHA_SELECTIONS)
+        if self.refit_all and self.warm_start:
+            raise ValueError("refit_all fits the chosen iterate's weighted loss again from scratch on all demonstrations; "
+                             "it needs warm_start = false (or set refit_all = false)")
         if self.bc.val_fraction <= 0 and (self.selection.startswith("val") or
                                           (self.alpha_grid is not None and self.alpha_selection == "val-weighted")):
             raise ValueError(f"selection {self.selection!r} (and alpha_selection with alpha_grid) picks by a held-out loss "
@@ -247,7 +259,33 @@ def train_alice_cov_iterative(
     bar.close()
     W_last = np.mean(W_hist, axis=0) if W_hist else np.ones((len(members), len(pool.X)))
     aggs = [weight_stats(W_last[r, pool.train_idx[mem.index]]) for r, mem in enumerate(members)]
-    return _results(members, iterates, aggs, cfg, history)
+    res, picks = _results(members, iterates, aggs, cfg, history)
+    if cfg.refit_all:
+        res.policies = _refit_all(picks, W_hist, pool, seeds, pcfg, space, cfg, refit_cfg, loss, res.policies, progress)
+    return res
+
+
+def _refit_all(picks: list[tuple[int, int]], W_hist: list[np.ndarray], pool: Pool, seeds: list[int], pcfg: PolicyConfig,
+               space: Space, cfg: IterativeConfig, refit_cfg: FitConfig, loss: Loss, chosen: list[LearnerPolicy],
+               progress: bool) -> list[LearnerPolicy]:
+    """Each seed's chosen (run, iterate) in ``picks`` fitted again on all the seed's rows: the BC
+    start as BC is fitted (no weights, the BC settings: the library's BC bit for bit), an iterate
+    i ≥ 1 as it was refitted (its aggregated weights mean(W₀ … W_{i−1}), the refit settings) —
+    one batched fit per kind, so a seed's policy never depends on the other seeds'."""
+    out = list(chosen)
+    for weighted in (False, True):
+        idx = [m for m, (_, c) in enumerate(picks) if (c > 0) == weighted]
+        if not idx:
+            continue
+        rows = [np.sort(np.concatenate([pool.train_idx[m], pool.val_idx[m]])) for m in idx]
+        W = np.stack([np.mean(W_hist[:picks[m][1]], axis=0)[picks[m][0]] for m in idx]) if weighted else None
+        fit = fit_policies(pool.X, pool.Y, rows, [np.zeros(0, dtype=np.int64)] * len(idx), [seeds[m] for m in idx], pcfg,
+                           space, refit_cfg if weighted else cfg.bc.fit, weights=W, loss=loss if weighted else None,
+                           progress=progress, desc="alice-cov: refit on all demonstrations")
+        for m, p in zip(idx, fit.policies):
+            p.info.update({**chosen[m].info, "refit_all": True})
+            out[m] = p
+    return out
 
 
 def _criterion_weights(ratio: np.ndarray, mem: _Member, cfg: IterativeConfig) -> np.ndarray | None:
@@ -297,12 +335,14 @@ def _selected(mem: _Member, selection: str) -> int:
 
 
 def _results(members: list[_Member], iterates: list[list[LearnerPolicy]], aggs: list[WeightStats],
-             cfg: IterativeConfig, history: list[dict[str, Any]]) -> CovResult:
+             cfg: IterativeConfig, history: list[dict[str, Any]]) -> tuple[CovResult, list[tuple[int, int]]]:
     """Per seed: each of its runs' iterate by ``selection``, then (with ``alpha_grid``) the run by
-    ``alpha_selection`` — from that seed's own runs only, so a row never depends on other seeds."""
+    ``alpha_selection`` — from that seed's own runs only, so a row never depends on other seeds.
+    Also returns each seed's chosen (run, iterate)."""
     out_pols: list[Any] = []
     infos: list[dict[str, Any]] = []
     also: list[dict[str, Policy]] = []
+    picks: list[tuple[int, int]] = []
     K = len(cfg.alphas)
     for m in range(len(members) // K):
         runs = list(range(m * K, (m + 1) * K))
@@ -313,7 +353,9 @@ def _results(members: list[_Member], iterates: list[list[LearnerPolicy]], aggs: 
         if uncovered:  # the coverage gate: the BC start (iterate 0 of the first candidate, α = 0 with a grid)
             k, chosen[0] = 0, 0
         r, c = runs[k], chosen[k]
-        info = _info(members[r], c, cfg.selection, aggs[r]) | {"coverage": float(cov_), "coverage_gate": bool(uncovered)}
+        picks.append((r, c))
+        info = _info(members[r], c, cfg.selection, aggs[r]) | {"coverage": float(cov_), "coverage_gate": bool(uncovered),
+                                                               "refit_all": cfg.refit_all}
         if cfg.alpha_grid is not None:
             info |= _grid_info([members[j] for j in runs], chosen, k, cfg)
             also.append({f"alpha_{members[j].alpha:g}": iterates[chosen[i]][j] for i, j in enumerate(runs)})
@@ -321,7 +363,7 @@ def _results(members: list[_Member], iterates: list[list[LearnerPolicy]], aggs: 
         p.info.update({"algo": "alice-cov", **info})
         out_pols.append(p)
         infos.append(info)
-    return CovResult(out_pols, infos, history, also)
+    return CovResult(out_pols, infos, history, also), picks
 
 
 def _pick_alpha(runs: list[_Member], chosen: list[int], rule: str) -> int:
