@@ -4,8 +4,8 @@
 algorithm ``algo``: every ``.py`` file under ``src/alice_il`` except the ones listed in
 ``NOT_RESULT_AFFECTING`` (the command line, suite orchestration, the store, the report, this
 module, expert *training*) and except the files under ``algorithms/`` that neither ``algo``'s
-module nor any file outside ``algorithms/`` imports (statically, transitively, package
-``__init__`` files included) — so editing ALICE-FAIL leaves BC's rows valid, editing the
+module nor the runner (``RUNNER``, which makes every row) imports (statically, transitively,
+package ``__init__`` files included; every file outside ``algorithms/`` counts) — so editing ALICE-FAIL leaves BC's rows valid, editing the
 fitting code (imported by the runner) invalidates every row. Each file enters as its syntax
 tree with docstrings removed (comments are not in it), so a documentation edit changes no
 digest. The alice-il version and the versions of the numerical libraries a row goes through
@@ -91,11 +91,12 @@ def algorithm_sources(algo: str | None, root: Path = PACKAGE) -> list[Path]:
 
 
 def _builtin_module(algo: str | None) -> str | None:
-    if algo is None or ":" in algo:
-        return None
+    """The module of a registered built-in algorithm; None for None, a plug-in or an unknown name."""
     from alice_il.algorithms import api
 
-    source = api.resolve(algo).source.split(":", 1)[0]
+    api.load_builtin()
+    spec = api.REGISTRY.get(algo) if algo is not None else None
+    source = spec.source.split(":", 1)[0] if spec is not None else ""
     return source if source.startswith("alice_il.") else None
 
 
