@@ -57,26 +57,24 @@ def test_corrupt_demo_file_gives_clear_error(tmp_path):
         load_demos(tmp_path / "missing.npz")
 
 
-def test_truncated_arrays_are_detected(tmp_path, pd_expert):
+def _cut_acts(arrays):
+    arrays["acts"] = arrays["acts"][:-3]
+
+
+def _nan_obs(arrays):
+    arrays["obs"][5, 2] = np.nan
+
+
+@pytest.mark.parametrize(("edit", "message"), [(_cut_acts, "lengths disagree"), (_nan_obs, "NaN")])
+def test_damaged_demo_arrays_are_rejected(tmp_path, pd_expert, edit, message):
     trajs = rollout("CartPole-v1", pd_expert, 2, seed=0, max_steps=20)
     p = save_demos(tmp_path / "d.npz", trajs)
     with np.load(p) as z:
         arrays = {k: z[k] for k in z.files}
-    arrays["acts"] = arrays["acts"][:-3]
-    np.savez(tmp_path / "cut.npz", **arrays)
-    with pytest.raises(DataError, match="lengths disagree"):
-        load_demos(tmp_path / "cut.npz")
-
-
-def test_nan_in_demos_is_rejected(tmp_path, pd_expert):
-    trajs = rollout("CartPole-v1", pd_expert, 1, seed=0, max_steps=20)
-    p = save_demos(tmp_path / "d.npz", trajs)
-    with np.load(p) as z:
-        arrays = {k: z[k] for k in z.files}
-    arrays["obs"][5, 2] = np.nan
-    np.savez(tmp_path / "nan.npz", **arrays)
-    with pytest.raises(DataError, match="NaN"):
-        load_demos(tmp_path / "nan.npz")
+    edit(arrays)
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(DataError, match=message):
+        load_demos(tmp_path / "bad.npz")
 
 
 def test_collect_demos_is_cached_and_bit_identical(pd_expert):

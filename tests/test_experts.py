@@ -289,7 +289,7 @@ def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None
     key = cache_key("CartPole-v1", recipe, 0, 2)
     ckpt = tmp_path / "data" / "experts" / f"CartPole-v1-{key}" / "checkpoint"
     model = _sb3.new_model("CartPole-v1", recipe, 0)
-    _sb3.learn(model, 128, ckpt, 0.0, False, "part")
+    _sb3.learn(model, 128, _sb3.Leg(ckpt, 0.0, False, "part"))
     _sb3.save_checkpoint(model, ckpt, 1.0)
     path = train_expert("CartPole-v1", recipe=TINY, eval_episodes=2, progress=False)
     assert "resuming CartPole-v1 from checkpoint" in capsys.readouterr().out
@@ -334,7 +334,7 @@ def test_sbx_checkpoint_round_trip_and_folded_export(tmp_path) -> None:
         "policy_kwargs": {"net_arch": {"pi": [32, 32], "qf": [32, 32]}},
     })
     model = _sbx.new_model("Pendulum-v1", rec, 0)
-    _sb3.learn(model, 600, tmp_path / "ckpt", 0.0, False, "x", save=_sbx.save_checkpoint)
+    _sb3.learn(model, 600, _sb3.Leg(tmp_path / "ckpt", 0.0, False, "x", save=_sbx.save_checkpoint))
     _sbx.save_checkpoint(model, tmp_path / "ckpt", 1.0)
     again, wall, refill = _sbx.resume_or_new("Pendulum-v1", rec, 0, tmp_path / "ckpt")
     assert wall == 1.0 and refill == 0 and again.num_timesteps == model.num_timesteps

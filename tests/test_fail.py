@@ -565,21 +565,14 @@ def _learning_run(train, cfg_cls, **params):
 
 
 @pytest.mark.slow
-def test_alice_fail_learns_cartpole_from_25_demos():
-    for ret, mm, info in _learning_run(train_alice_fail, FAILConfig, iterations=2, steps=1000):
-        print("alice-fail", ret, mm, info["selected_iterate"], info["iterate_returns"], info["iterate_mmd2"])
+@pytest.mark.parametrize("name", ["alice-fail", "alice-cov-fail"])
+def test_fail_variants_learn_cartpole_from_25_demos(name):
+    train, cfg_cls = {"alice-fail": (train_alice_fail, FAILConfig), "alice-cov-fail": (train_alice_cov_fail, CovFAILConfig)}[name]
+    for ret, mm, info in _learning_run(train, cfg_cls, iterations=2, steps=1000):
+        print(name, ret, mm, info["selected_iterate"], info["iterate_returns"], info["iterate_mmd2"])
         assert info["expert_queries"] == 0
         assert ret >= 450
-        assert min(info["iterate_returns"][1:]) >= 450  # every FAIL refit, not only a selected BC start
-
-
-@pytest.mark.slow
-def test_alice_cov_fail_learns_cartpole_from_25_demos():
-    for ret, mm, info in _learning_run(train_alice_cov_fail, CovFAILConfig, iterations=2, steps=1000):
-        print("alice-cov-fail", ret, mm, info["selected_iterate"], info["iterate_returns"], info["iterate_mmd2"])
-        assert info["expert_queries"] == 0
-        assert ret >= 450
-        assert min(info["iterate_returns"][1:]) >= 450  # every Cov-FAIL refit, not only a selected BC start
+        assert min(info["iterate_returns"][1:]) >= 450  # every refit, not only a selected BC start
 
 
 def test_set_state_roundtrip_used_by_forward_rollins(space):

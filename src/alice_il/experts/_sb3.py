@@ -9,6 +9,7 @@ import json
 import pickle
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -318,50 +319,51 @@ def resume_or_new(env_id: str, recipe: dict[str, Any], seed: int, ckpt: Path) ->
     return model, float(meta["wall_s"])
 
 
-class _ProgressAndCheckpoint(BaseCallback):
-    """A tqdm bar over env steps, a checkpoint every ``every`` steps (then ``on_checkpoint``), and
-    a stop (after a checkpoint) once this leg has run ``max_leg_s`` seconds."""
+@dataclass(frozen=True)
+class Leg:
+    """One training leg: its checkpoint folder, the run's wall time before it, its progress bar,
+    how a checkpoint is saved (then ``on_checkpoint``'s log suffix), and its time limit."""
 
-    def __init__(
-        self,
-        ckpt: Path,
-        every: int,
-        wall_before: float,
-        progress: bool,
-        desc: str,
-        save: SaveFn | None = None,
-        on_checkpoint: Callable[[Any], str] | None = None,
-        max_leg_s: float | None = None,
-    ) -> None:
+    ckpt: Path
+    wall_before: float
+    progress: bool
+    desc: str
+    save: SaveFn = save_checkpoint
+    on_checkpoint: Callable[[Any], str] | None = None
+    max_leg_s: float | None = None
+
+
+class _ProgressAndCheckpoint(BaseCallback):
+    """A tqdm bar over env steps, a checkpoint every ``every`` steps (then ``leg.on_checkpoint``),
+    and a stop (after a checkpoint) once this leg has run ``leg.max_leg_s`` seconds."""
+
+    def __init__(self, leg: Leg, every: int) -> None:
         super().__init__()
-        self.ckpt, self.every, self.progress, self.desc = ckpt, every, progress, desc
-        self.wall_before = wall_before
-        self.save: SaveFn = save or save_checkpoint
-        self.on_checkpoint, self.max_leg_s = on_checkpoint, max_leg_s
+        self.leg, self.every = leg, every
         self.t0 = time.perf_counter()
         self.last = 0
         self.stopped = False
 
     def wall_s(self) -> float:
-        return self.wall_before + time.perf_counter() - self.t0
+        return self.leg.wall_before + time.perf_counter() - self.t0
 
     def _on_training_start(self) -> None:
         self.last = self.model.num_timesteps
         total = self.model._total_timesteps
         self.bar = tqdm(
-            total=total, initial=self.last, unit="step", desc=self.desc, disable=not self.progress
+            total=total, initial=self.last, unit="step", desc=self.leg.desc, disable=not self.leg.progress
         )
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
         if self.num_timesteps // self.every > self.last // self.every:  # multiples of every, also after a resume
-            self.save(self.model, self.ckpt, self.wall_s())
+            self.leg.save(self.model, self.leg.ckpt, self.wall_s())
             self.last = self.num_timesteps
-            extra = self.on_checkpoint(self.model) if self.on_checkpoint is not None else ""
+            extra = self.leg.on_checkpoint(self.model) if self.leg.on_checkpoint is not None else ""
             self.bar.write(self._status() + extra)
-        if self.max_leg_s is not None and time.perf_counter() - self.t0 >= self.max_leg_s:
-            self.save(self.model, self.ckpt, self.wall_s())
-            self.bar.write(f"leg time limit ({self.max_leg_s:.0f} s) reached: " + self._status())
+        if self.leg.max_leg_s is not None and time.perf_counter() - self.t0 >= self.leg.max_leg_s:
+            self.leg.save(self.model, self.leg.ckpt, self.wall_s())
+            self.bar.write(f"leg time limit ({self.leg.max_leg_s:.0f} s) reached: " + self._status())
             self.stopped = True
             return False
         return True
@@ -379,28 +381,14 @@ class _ProgressAndCheckpoint(BaseCallback):
         self.bar.close()
 
 
-def learn(
-    model: BaseAlgorithm,
-    total: int,
-    ckpt: Path,
-    wall_before: float,
-    progress: bool,
-    desc: str,
-    *,
-    save: SaveFn | None = None,
-    on_checkpoint: Callable[[Any], str] | None = None,
-    max_leg_s: float | None = None,
-    refill: int = 0,
-) -> tuple[float, bool]:
+def learn(model: BaseAlgorithm, total: int, leg: Leg, refill: int = 0) -> tuple[float, bool]:
     """Train ``model`` up to ``total`` env steps, checkpointing; return the total wall time and
-    whether the run is complete (False: stopped by ``max_leg_s``, resumable from ``ckpt``).
+    whether the run is complete (False: stopped by ``leg.max_leg_s``, resumable from ``leg.ckpt``).
 
     ``refill`` env steps are first collected with the current policy and no gradient steps (a
     run resumed without its replay buffer); they count as env steps of the run.
     """
-    save = save or save_checkpoint
-    every = max(min(total // 5, CHECKPOINT_MAX_STEPS), 5_000)
-    cb = _ProgressAndCheckpoint(ckpt, every, wall_before, progress, desc, save, on_checkpoint, max_leg_s)
+    cb = _ProgressAndCheckpoint(leg, max(min(total // 5, CHECKPOINT_MAX_STEPS), 5_000))
     remaining = total - model.num_timesteps
     try:
         if remaining > 0 and refill > 0 and isinstance(model, OffPolicyAlgorithm):
@@ -414,7 +402,7 @@ def learn(
         if remaining > 0 and not cb.stopped:
             model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False)
     except KeyboardInterrupt:
-        save(model, ckpt, cb.wall_s())
-        print(f"\ninterrupted: checkpoint saved in {ckpt}; run again to resume")
+        leg.save(model, leg.ckpt, cb.wall_s())
+        print(f"\ninterrupted: checkpoint saved in {leg.ckpt}; run again to resume")
         raise
     return cb.wall_s(), not cb.stopped and model.num_timesteps >= total

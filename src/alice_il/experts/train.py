@@ -8,6 +8,7 @@ import json
 import os
 import platform
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -117,7 +118,8 @@ def train_expert(
     if max_leg_s is None and os.environ.get(LEG_ENV):
         max_leg_s = float(os.environ[LEG_ENV])
     if not (cache / CARD).exists():
-        _train_into(cache, env_id, rec, key, progress, eval_episodes, max_leg_s)
+        job = _Job(cache, env_id, rec, key, progress, eval_episodes, max_leg_s)
+        (_train_sbx if is_sbx(rec) else _train_sb3)(job)
     if out_dir is None:
         return cache
     out_dir = Path(out_dir)
@@ -127,18 +129,21 @@ def train_expert(
     return out_dir
 
 
-def _train_into(
-    cache: Path,
-    env_id: str,
-    recipe: dict[str, Any],
-    key: str,
-    progress: bool,
-    eval_episodes: int,
-    max_leg_s: float | None = None,
-) -> None:
-    if is_sbx(recipe):
-        _train_sbx(cache, env_id, recipe, key, progress, eval_episodes, max_leg_s)
-        return
+@dataclass(frozen=True)
+class _Job:
+    """One expert training run: its cache folder and key, the env, the resolved recipe, and how it runs."""
+
+    cache: Path
+    env_id: str
+    recipe: dict[str, Any]
+    key: str
+    progress: bool
+    eval_episodes: int
+    max_leg_s: float | None
+
+
+def _train_sb3(job: _Job) -> None:
+    cache, env_id, recipe = job.cache, job.env_id, job.recipe
     from alice_il.experts import _sb3  # SB3 only when training
 
     threads = torch.get_num_threads()
@@ -147,7 +152,7 @@ def _train_into(
         ckpt = cache / "checkpoint"
         model, wall_before = _sb3.resume_or_new(env_id, recipe, recipe["seed"], ckpt)
         wall_s, done = _sb3.learn(
-            model, int(recipe["n_timesteps"]), ckpt, wall_before, progress, desc=env_id, max_leg_s=max_leg_s
+            model, int(recipe["n_timesteps"]), _sb3.Leg(ckpt, wall_before, job.progress, env_id, max_leg_s=job.max_leg_s)
         )
         if not done:
             raise TrainingPaused(f"{env_id}: leg time limit reached; checkpoint in {ckpt}, call again to resume")
@@ -158,9 +163,9 @@ def _train_into(
             cache,
             env_id=env_id,
             recipe=recipe,
-            eval_episodes=eval_episodes,
+            eval_episodes=job.eval_episodes,
             wall_s=wall_s,
-            cache_key=key,
+            cache_key=job.key,
         )
         # keep a final checkpoint (with the replay buffer): a recipe with more steps can resume
         # from it (copy it into the new cache directory) instead of retraining from scratch
@@ -185,19 +190,12 @@ def resume_dir(env_id: str) -> Path:
     return RESUME_DIR / _safe_name(env_id)
 
 
-def _train_sbx(
-    cache: Path,
-    env_id: str,
-    recipe: dict[str, Any],
-    key: str,
-    progress: bool,
-    eval_episodes: int,
-    max_leg_s: float | None,
-) -> None:
+def _train_sbx(job: _Job) -> None:
     """SBX (JAX) training: pickle-free checkpoints, a selection evaluation at every checkpoint
     (``SELECT_EPISODES`` episodes with seeds ``SELECT_SEED + i``, logged and appended to
     ``<cache>/selection.jsonl``), a copy of each checkpoint's state (no replay buffer) in
     ``<cache>/history/<steps>/`` so any checkpoint can be exported later."""
+    cache, env_id, recipe, key = job.cache, job.env_id, job.recipe, job.key
     _sb3, _sbx = _import_sbx(recipe)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -239,16 +237,14 @@ def _train_sbx(
         model, wall_before, refill = _sbx.resume_or_new(env_id, recipe, recipe["seed"], ckpt)
         start = int(model.num_timesteps)
         legs.append({"start_steps": start, "wall_before_s": round(wall_before, 1), "refill": refill})
-        wall_s, done = _sb3.learn(
-            model, int(recipe["n_timesteps"]), ckpt, wall_before, progress, desc=env_id,
-            save=save, on_checkpoint=on_checkpoint, max_leg_s=max_leg_s, refill=refill,
-        )
+        leg = _sb3.Leg(ckpt, wall_before, job.progress, env_id, save, on_checkpoint, job.max_leg_s)
+        wall_s, done = _sb3.learn(model, int(recipe["n_timesteps"]), leg, refill=refill)
         legs[-1].update(end_steps=int(model.num_timesteps), leg_wall_s=round(wall_s - wall_before, 1))
         save(model, ckpt, wall_s)
         if not done:
             raise TrainingPaused(f"{env_id}: leg time limit reached; checkpoint in {ckpt}, call again to resume")
         card = export_model(
-            model, cache, env_id=env_id, recipe=recipe, eval_episodes=eval_episodes, wall_s=wall_s, cache_key=key
+            model, cache, env_id=env_id, recipe=recipe, eval_episodes=job.eval_episodes, wall_s=wall_s, cache_key=key
         )
         card["legs"] = legs
         write_card(cache, card)

@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,28 +26,9 @@ import torch
 from tqdm.auto import tqdm
 
 from alice_il import seeds as streams
+from alice_il.algorithms.alice import fail_rows as fr
 from alice_il.algorithms.alice.fail import FAILConfig
 from alice_il.algorithms.alice.fail_loss import PerState, Rows, expert_embeddings, kernel_next
-from alice_il.algorithms.alice.fail_rows import (
-    NO_STATE_HINT,
-    DemoRows,
-    FAILResult,
-    Member,
-    RollIns,
-    close,
-    ensemble,
-    fit_fail,
-    member_features,
-    pad,
-    refit_members,
-    run_members,
-    sample_actions,
-    score_iterate,
-    select,
-    setup,
-    stochastic,
-    trained,
-)
 from alice_il.algorithms.alice.ratio import CovConfig, cov_weights, ratio_inputs, trajectory_rows
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.iterates import run_iterates
@@ -81,23 +61,13 @@ class CovFAILConfig(FAILConfig, CovConfig):
                              "adversary is alice-fail's)")
 
 
-def train_alice_cov_fail(
-    demo_sets: Sequence[list[Trajectory]],
-    env_id: str,
-    space: Space,
-    cfg: CovFAILConfig,
-    seeds: Sequence[int],
-    *,
-    env_kwargs: dict[str, Any] | None = None,
-    init: Sequence[LearnerPolicy] | None = None,
-    progress: bool = True,
-    log_dir: str | Path | None = None,
-) -> FAILResult:
+def train_alice_cov_fail(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: CovFAILConfig,
+                         seeds: Sequence[int], **kw: Any) -> fr.FAILResult:
     """Train one ALICE-Cov-FAIL policy per seed (iterative, Algorithm 1 with Loss 3, or forward: one
-    policy per step); never queries an expert. Next states from the expert's states are computed once."""
+    policy per step); never queries an expert. Next states from the expert's states are computed once.
+    ``kw``: ``run_members``' keywords (env_kwargs, init, progress, log_dir)."""
     driver = _cov_fail_forward if cfg.variant == "forward" else _cov_fail_iterative
-    return run_members(driver, demo_sets, env_id, space, cfg, seeds, init, env_kwargs, progress, log_dir,
-                       "alice-cov-fail")
+    return fr.run_members(driver, "alice-cov-fail", demo_sets, env_id, space, cfg, seeds, **kw)
 
 
 @dataclass
@@ -106,7 +76,7 @@ class _ExpertSide:
     (to redraw continuous actions) and ratio inputs, the learner's aggregated ratio inputs, and
     each iteration's ratio weights."""
 
-    member: Member
+    member: fr.Member
     states: np.ndarray  # (n, ds)
     ratio_x: np.ndarray  # (n, d) ratio inputs of the expert rows
     t: np.ndarray  # (n,) the time step of each expert row
@@ -127,28 +97,28 @@ class _ExpertSide:
 
 def _cov_fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: CovFAILConfig,
                         seeds: list[int], start: list[LearnerPolicy], pcfg: PolicyConfig,
-                        env_kwargs: dict[str, Any] | None, progress: bool) -> FAILResult:
+                        env_kwargs: dict[str, Any] | None, progress: bool) -> fr.FAILResult:
     """ALICE-Cov-FAIL on one batch of members."""
     t0 = time.perf_counter()
-    horizon, fmap, members = setup(demo_sets, env_id, space, cfg, seeds, start, env_kwargs, stream=3)
+    horizon, fmap, members = fr.setup(demo_sets, env_id, space, cfg, seeds, start, env_kwargs, stream=3)
     _, _, joint_e = expert_embeddings(fmap, [m.expert_z for m in members], [m.expert_t for m in members], horizon,
                                       cfg.time_buckets)
-    demo = DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
+    demo = fr.DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     rows, experts = _expert_rows(demo_sets, members, cfg, pcfg, space)
     objective = PerState(fmap, cfg.objective, cfg.ratio_clip)
-    model = ensemble(start)
+    model = fr.ensemble(start)
     history: list[dict[str, Any]] = []
     bar = tqdm(total=cfg.iterations * cfg.steps, desc="alice-cov-fail", disable=None if progress else True, leave=False)
 
     def roll_in(i: int, policies: list[LearnerPolicy]) -> None:
         for ex, policy in zip(experts, policies):
-            trajs, row = score_iterate(ex.member, i, policy, env_id, env_kwargs, cfg, fmap, joint_e, horizon, t0)
+            trajs, row = fr.score_iterate(ex.member, i, policy, env_id, env_kwargs, cfg, fmap, joint_e, horizon, t0)
             if i < cfg.iterations:
                 row.update(ex.reweigh(i, trajs, cfg, pcfg, space))
             history.append(row)
 
     def refit(i: int, policies: list[LearnerPolicy]) -> list[LearnerPolicy]:
-        return refit_members(model, rows._replace(w=_weights(experts, rows)), [ex.states for ex in experts], members,
+        return fr.refit_members(model, rows._replace(w=_weights(experts, rows)), [ex.states for ex in experts], members,
                              objective, cfg, pcfg, space, demo=demo, bar=bar, history=history,
                              div_key="losses/cov_fail_ipm")
 
@@ -156,12 +126,12 @@ def _cov_fail_iterative(demo_sets: Sequence[list[Trajectory]], env_id: str, spac
     bar.close()
     extra = [{"ess": float(ex.ess_fraction[-1] * len(ex.states)) if cfg.iterations else None,
               "iterate_ess_fraction": [float(x) for x in ex.ess_fraction]} for ex in experts]
-    out, infos = select("alice-cov-fail", cfg, iterates, members, fmap, extra)
-    close(members)
-    return FAILResult(out, infos, history, start)
+    out, infos = fr.select("alice-cov-fail", cfg, iterates, members, fmap, extra)
+    fr.close(members)
+    return fr.FAILResult(out, infos, history, start)
 
 
-def _expert_rows(demo_sets: Sequence[list[Trajectory]], members: Sequence[Member], cfg: CovFAILConfig,
+def _expert_rows(demo_sets: Sequence[list[Trajectory]], members: Sequence[fr.Member], cfg: CovFAILConfig,
                  pcfg: PolicyConfig, space: Space) -> tuple[Rows, list[_ExpertSide]]:
     """The expert rows of every member: s*, the next states under every action (discrete) and,
     as the target, under a*; padded, with uniform weights until the first ratio fit."""
@@ -169,7 +139,7 @@ def _expert_rows(demo_sets: Sequence[list[Trajectory]], members: Sequence[Member
     for trajs, mem in zip(demo_sets, members):
         tx = flatten(trajs, history=pcfg.history)
         assert tx.states is not None
-        xs.append(member_features(tx.obs, tx.prev_acts, pcfg, space, mem.start))
+        xs.append(fr.member_features(tx.obs, tx.prev_acts, pcfg, space, mem.start))
         experts.append(_ExpertSide(mem, tx.states, ratio_inputs(tx.obs, tx.states, tx.t, cfg, pcfg, space), tx.t))
         if space.discrete:
             z = kernel_next(mem.sim.enumerate(tx.states), cfg.kernel_input)
@@ -178,7 +148,7 @@ def _expert_rows(demo_sets: Sequence[list[Trajectory]], members: Sequence[Member
         else:
             tgts.append(kernel_next(mem.sim.step(tx.states, tx.labels[:, None]), cfg.kernel_input)[:, 0])
     n = np.array([len(x) for x in xs])
-    rows = Rows(x=pad(xs), z=pad(zs) if space.discrete else torch.zeros(0), n=n, target=pad(tgts),
+    rows = Rows(x=fr.pad(xs), z=fr.pad(zs) if space.discrete else torch.zeros(0), n=n, target=fr.pad(tgts),
                 w=torch.ones((len(xs), int(n.max()))))
     return rows, experts
 
@@ -201,7 +171,7 @@ class _Lane:
     π_0 … π_{t−1}), the ratio inputs of the roll-in states of every step so far, and the evidence."""
 
     expert: _ExpertSide
-    rollins: RollIns
+    rollins: fr.RollIns
     seen: list[np.ndarray] = field(default_factory=list)  # per step: ratio inputs of the live roll-in states
     ess_fraction: list[float] = field(default_factory=list)  # per reweighted step
     uniform: int = 0  # steps with too few roll-in states in the window: uniform weights
@@ -230,7 +200,7 @@ class _Lane:
         return wt
 
     @staticmethod
-    def _inputs(ro: RollIns, live: np.ndarray, t: int, cfg: CovFAILConfig, pcfg: PolicyConfig,
+    def _inputs(ro: fr.RollIns, live: np.ndarray, t: int, cfg: CovFAILConfig, pcfg: PolicyConfig,
                 space: Space) -> np.ndarray:
         return ratio_inputs(ro.obs[live], ro.states[live], np.full(len(live), t), cfg, pcfg, space)
 
@@ -240,17 +210,17 @@ class _Lane:
                 "uniform_steps": self.uniform, "kept_steps": self.kept}
 
 
-def _lookahead(ro: RollIns, model: EnsembleMLP, m: int, steps: int, t: int, cfg: CovFAILConfig, pcfg: PolicyConfig,
+def _lookahead(ro: fr.RollIns, model: EnsembleMLP, m: int, steps: int, t: int, cfg: CovFAILConfig, pcfg: PolicyConfig,
                space: Space) -> list[tuple[np.ndarray, int]]:
     """Ratio inputs of the roll-in states at t + 1 … t + ``steps``, continuing copies of the live roll-ins
     by member ``m``'s current policy (π_{t−1}) through the one-step simulator."""
-    ahead = RollIns(ro.member, ro.states.copy(), ro.obs.copy(), ro.prev.copy(), ro.alive.copy())
+    ahead = fr.RollIns(ro.member, ro.states.copy(), ro.obs.copy(), ro.prev.copy(), ro.alive.copy())
     out: list[tuple[np.ndarray, int]] = []
     for k in range(1, steps + 1):
         live = np.flatnonzero(ahead.alive)
         if not len(live):
             break
-        x = member_features(ahead.obs[live], ahead.prev[live], pcfg, space, ro.member.start)
+        x = fr.member_features(ahead.obs[live], ahead.prev[live], pcfg, space, ro.member.start)
         with torch.no_grad():
             act = model.member_forward(m, torch.from_numpy(x))
         ahead.advance(act, None, live, pcfg, space)
@@ -263,25 +233,25 @@ def _step_rows(rows: Rows, sel: Sequence[np.ndarray], w: Sequence[np.ndarray], s
     """The expert rows ``sel[m]`` of every member (step t's window) with their weights, padded."""
 
     def take(x: torch.Tensor) -> torch.Tensor:
-        return pad([x[m, torch.from_numpy(i)].numpy() for m, i in enumerate(sel)], x.dtype)
+        return fr.pad([x[m, torch.from_numpy(i)].numpy() for m, i in enumerate(sel)], x.dtype)
 
     assert rows.target is not None
     return Rows(x=take(rows.x), z=take(rows.z) if space.discrete else torch.zeros(0), n=np.array([len(i) for i in sel]),
-                target=take(rows.target), w=pad([np.asarray(x, dtype=np.float32) for x in w]))
+                target=take(rows.target), w=fr.pad([np.asarray(x, dtype=np.float32) for x in w]))
 
 
 def _cov_fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: CovFAILConfig,
                       seeds: list[int], start: list[LearnerPolicy], pcfg: PolicyConfig,
-                      env_kwargs: dict[str, Any] | None, progress: bool) -> FAILResult:
+                      env_kwargs: dict[str, Any] | None, progress: bool) -> fr.FAILResult:
     """Forward ALICE-Cov-FAIL: π_t fitted on the ratio-weighted per-state IPM of the expert rows of
     steps t ± w, warm-started from π_{t−1}; roll-ins advance by π_t's greedy (mean) action."""
-    horizon, fmap, members = setup(demo_sets, env_id, space, cfg, seeds, start, env_kwargs, stream=4)
+    horizon, fmap, members = fr.setup(demo_sets, env_id, space, cfg, seeds, start, env_kwargs, stream=4)
     rngs = [m.rng for m in members]
-    demo = DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
+    demo = fr.DemoRows.of(demo_sets, start, pcfg, space) if cfg.bc_weight > 0 else None
     rows, experts = _expert_rows(demo_sets, members, cfg, pcfg, space)
     objective = PerState(fmap, cfg.objective, cfg.ratio_clip)
-    model = ensemble(start)
-    lanes = [_Lane(ex, RollIns.reset(ex.member, cfg.episodes, pcfg.history, space)) for ex in experts]
+    model = fr.ensemble(start)
+    lanes = [_Lane(ex, fr.RollIns.reset(ex.member, cfg.episodes, pcfg.history, space)) for ex in experts]
     per_t: list[dict[str, Any]] = []
     bar = tqdm(total=horizon, desc="alice-cov-fail forward", disable=None if progress else True, leave=False)
     for t in range(horizon):
@@ -290,16 +260,16 @@ def _cov_fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space:
         w = [ln.step_weights(t, model, ii, cfg, pcfg, space) for ln, ii in zip(lanes, sel)]
         step = _step_rows(rows, sel, w, space)
         if not space.discrete:
-            step = sample_actions(model, step, [ln.expert.states[ii] for ln, ii in zip(lanes, sel)],
+            step = fr.sample_actions(model, step, [ln.expert.states[ii] for ln, ii in zip(lanes, sel)],
                                   [m.sim for m in members], cfg.action_samples, rngs, pcfg, space, cfg.kernel_input)
-        _, loss, div, _ = fit_fail(model, step, objective, cfg, cfg.steps_per_t, pcfg, space, rngs, demo=demo)
+        _, loss, div, _ = fr.fit_fail(model, step, objective, cfg, cfg.steps_per_t, pcfg, space, rngs, demo=demo)
         for m, ln in enumerate(lanes):
             ro = ln.rollins
             ro.snaps.append(model.member_state(m))
             ro.div.append(div[m])
             live = np.flatnonzero(ro.alive)
             if len(live):
-                x = member_features(ro.obs[live], ro.prev[live], pcfg, space, ro.member.start)
+                x = fr.member_features(ro.obs[live], ro.prev[live], pcfg, space, ro.member.start)
                 with torch.no_grad():
                     ro.advance(model.member_forward(m, torch.from_numpy(x)), None, live, pcfg, space)
         per_t.append({"t": t, "alive_mean": float(np.mean(alive)), "losses/surrogate": float(np.mean(loss)),
@@ -307,13 +277,13 @@ def _cov_fail_forward(demo_sets: Sequence[list[Trajectory]], env_id: str, space:
         bar.update(1)
     bar.close()
     done = [ln.rollins.policy(pcfg, space, fmap, "alice-cov-fail", **ln.info()) for ln in lanes]
-    close(members)
-    return FAILResult([p for p, _ in done], [info for _, info in done], per_t, start)
+    fr.close(members)
+    return fr.FAILResult([p for p, _ in done], [info for _, info in done], per_t, start)
 
 
-@algorithm("alice-cov-fail", config=CovFAILConfig, needs={"demos", "sim_state"}, no_state_hint=NO_STATE_HINT)
+@algorithm("alice-cov-fail", config=CovFAILConfig, needs={"demos", "sim_state"}, no_state_hint=fr.NO_STATE_HINT)
 def train(task: TrainInputs, cfg: CovFAILConfig) -> TrainResult:
     """ALICE-Cov-FAIL (Loss 3): the ratio-weighted per-state IPM from the expert's states, from a BC start."""
-    cfg = stochastic(task, cfg)
-    return trained(train_alice_cov_fail(task.demos, task.env_id, task.space, cfg, task.seeds,
+    cfg = fr.stochastic(task, cfg)
+    return fr.trained(train_alice_cov_fail(task.demos, task.env_id, task.space, cfg, task.seeds,
                                         env_kwargs=task.env_kwargs, progress=task.progress))

@@ -23,7 +23,6 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -155,25 +154,16 @@ class FAILConfig:
             check_range(key, x, 0, None)
 
 
-def train_alice_fail(
-    demo_sets: Sequence[list[Trajectory]],
-    env_id: str,
-    space: Space,
-    cfg: FAILConfig,
-    seeds: Sequence[int],
-    *,
-    env_kwargs: dict[str, Any] | None = None,
-    init: Sequence[LearnerPolicy] | None = None,
-    progress: bool = True,
-    log_dir: str | Path | None = None,
-) -> FAILResult:
+def train_alice_fail(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FAILConfig,
+                     seeds: Sequence[int], **kw: Any) -> FAILResult:
     """Train one ALICE-FAIL policy per seed from ``demo_sets[i]`` (with simulator states) and the
-    simulator ``env_id``; starts from BC (or ``init``) and never queries an expert."""
+    simulator ``env_id``; starts from BC (or ``init``) and never queries an expert.
+    ``kw``: ``run_members``' keywords (env_kwargs, init, progress, log_dir)."""
     if cfg.adversary == "state-action" and not space.discrete:
         raise ValueError("adversary='state-action' is implemented for discrete actions (iterative ALICE-FAIL "
                          "enumerates a and a'); use adversary='state' for continuous actions")
     driver = _fail_forward if cfg.variant == "forward" else _fail_iterative
-    return run_members(driver, demo_sets, env_id, space, cfg, seeds, init, env_kwargs, progress, log_dir, "alice-fail")
+    return run_members(driver, "alice-fail", demo_sets, env_id, space, cfg, seeds, **kw)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -381,9 +381,10 @@ Driver = Callable[[Sequence[list[Trajectory]], str, Space, Any, list[int], list[
                    "dict[str, Any] | None", bool], FAILResult]
 
 
-def run_members(driver: Driver, demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FAILConfig,
-                seeds: Sequence[int], init: Sequence[LearnerPolicy] | None, env_kwargs: dict[str, Any] | None,
-                progress: bool, log_dir: str | Path | None, algo: str) -> FAILResult:
+def run_members(driver: Driver, algo: str, demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space,
+                cfg: FAILConfig, seeds: Sequence[int], *, env_kwargs: dict[str, Any] | None = None,
+                init: Sequence[LearnerPolicy] | None = None, progress: bool = True,
+                log_dir: str | Path | None = None) -> FAILResult:
     """The BC start (or ``init``), then ``driver`` on all members at once — or one at a time with
     ``target_kl`` (see ``per_member``) — and the history as ``<algo>_metrics.csv`` under ``log_dir``."""
     seeds = [int(s) for s in seeds]
