@@ -409,3 +409,33 @@ def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
         assert a["algo"] == "alice" and a["alpha_candidates"] == [0.0, 0.5, 1.0]
         assert {k: a[k] for k in same} == {k: b[k] for k in same}
         assert a["expert_queries"] == 0
+
+
+def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert):
+    """Revision 4's forward candidate: every seed's row records both candidates' scores; a seed the
+    iterative choice keeps is the revision-3 row bit for bit, a seed the forward policy wins returns
+    a time-indexed policy; bad forward options fail before any work."""
+    from dataclasses import replace
+
+    from alice_il.experiments import runner
+
+    cfg = RunConfig(algo="alice", demos=4, steps=200, eval_episodes=3, heldout=1, max_steps=30, hidden=(16,),
+                    expert="alice_il.experts.scripted:cartpole", params={"iterations": 1, "episodes": 3})
+    fwd = {"forward_candidate": True, "forward_options": {"episodes": 3, "steps_per_t": 5}}
+    seeds = [0, 1, 2, 3]
+    rev3 = runner.run_cell(cfg, seeds, store=None, progress=False)
+    rev4 = runner.run_cell(replace(cfg, params={**cfg.params, **fwd}), seeds, store=None, progress=False)
+    for a, b in zip(rev3, rev4):
+        assert b["candidate"] in ("iterative", "forward") and b["expert_queries"] == 0
+        assert set(b["forward_score"]) == {"loss", "error", "rollout_return"} and "forward_return" in b
+        crit = b["candidate_criterion"]
+        lower = b["forward_score"][crit] < b["iterative_score"][crit]
+        assert (lower and not b["coverage_gate"]) == (b["candidate"] == "forward")
+        if b["candidate"] == "iterative":
+            assert (a["return_mean"], a["mismatch"], a["alpha_selected"]) == (b["return_mean"], b["mismatch"],
+                                                                               b["alpha_selected"])
+        else:
+            assert b["variant"] == "forward"
+    with pytest.raises(ConfigError, match="forward_options"):
+        runner.run_cell(replace(cfg, params={**cfg.params, **fwd, "forward_options": {"windw": 2}}), [0], store=None,
+                        progress=False)

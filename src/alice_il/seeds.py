@@ -35,6 +35,8 @@ STREAMS: dict[str, int] = {
     "cov-rollout": 30,  # ALICE-Cov iterative roll-outs, per iteration
     "cov-ratio": 31,  # density-ratio fits, per iteration
     "forward-rollin": 32,  # forward-training roll-ins
+    "cov-score-rollout": 33,  # alice: roll-outs that score the forward candidate
+    "cov-score-ratio": 34,  # alice: the forward candidate's density-ratio fit
     "fail-rollout": 40,  # FAIL / Cov-FAIL iterative roll-outs, per iteration
     "fail-minibatch": 41,  # FAIL minibatches and sampled actions
     "fail-features": 42,  # the adversary's random Fourier features

@@ -1,6 +1,6 @@
 """**ALICE**, the recommended default: ALICE-Cov iterative (the paper's Algorithm 1) with α chosen
-per seed by validation from {0, 0.5, 1}, refits from scratch, and a coverage gate; zero expert
-queries, the same configuration for every task.
+per seed by validation from {0, 0.5, 1}, refits from scratch, a coverage gate, and (revision 4)
+the forward variant as one more candidate; zero expert queries, the same configuration for every task.
 
 Why this one (docs/alice-cov.md, "The recommended default"): in the regime benchmark no ALICE
 variant at a fixed setting won on every task, and the ones that won most lost heavily to BC
@@ -16,20 +16,49 @@ Revision 3 (``refit_all = True``, after the first confirmation block): the 20% o
 held out for the choice cost the returned policy data — on the Easy yellow light even α = 0
 seeds returned a BC fitted on 80% of the demonstrations, below the library's BC — so the chosen
 candidate is fitted again on all of them (α = 0 or the gate: exactly the library's BC).
+Revision 4 (``forward_candidate = True``; off by default until calibrated): ALICE-Cov forward
+(one policy per time step, α = 1, its library defaults, fitted on the same 80%) joins the
+candidates. The forward policy and the seed's α choice (as fitted on the 80%) are scored by one
+procedure — each candidate's own roll-outs (``episodes``), a ratio fitted between their states
+and the expert's, and on the held-out expert rows (each under the policy of its time step) the
+r̂**alpha_eval-weighted action disagreement (``candidate_criterion = "error"``) or base loss —
+and the forward policy wins a seed only with a strictly lower score, never past the coverage
+gate; a forward win is fitted again on all demonstrations.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
-from alice_il.algorithms.alice.cov import needs, train_result
-from alice_il.algorithms.alice.iterative import IterativeConfig, train_alice_cov_iterative
+import numpy as np
+import torch
+
+from alice_il import seeds as streams
+from alice_il.algorithms.alice.cov import train_result
+from alice_il.algorithms.alice.forward import ForwardConfig, train_alice_cov_forward
+from alice_il.algorithms.alice.iterative import (
+    CovResult,
+    IterativeConfig,
+    row_losses,
+    train_alice_cov_iterative,
+)
+from alice_il.algorithms.alice.ratio import CovConfig, cov_weights, expert_rows, ratio_inputs, trajectory_rows
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
+from alice_il.data import rollout
+from alice_il.density import weights
+from alice_il.metrics import action_errors
+from alice_il.policies import LearnerPolicy
+from alice_il.policies.heads import greedy
+from alice_il.policies.nonstationary import TimeIndexedPolicy
+from alice_il.types import Policy
 
 
 @dataclass(frozen=True)
 class AliceConfig(IterativeConfig):
-    """ALICE-Cov iterative settings with α by validation, refits from scratch and the coverage gate."""
+    """ALICE-Cov iterative settings with α by validation, refits from scratch, the coverage gate
+    and the forward candidate."""
 
     alpha_grid: tuple[float, ...] | None = (0.0, 0.5, 1.0)
     """Candidate α values (α = 0 is BC's weighting, the fallback); the seed's criterion picks one."""
@@ -39,15 +68,137 @@ class AliceConfig(IterativeConfig):
     """Below this coverage of the BC start's roll-out states by the demonstrations: the BC start."""
     refit_all: bool = True
     """The chosen candidate fitted again on all demonstrations (the BC start: the library's BC)."""
+    forward_candidate: bool = False
+    """Revision 4, under calibration (off by default): ALICE-Cov forward (α = 1, its defaults) as one
+    more candidate, scored against the α choice (module docstring)."""
+    forward_options: dict = field(default_factory=dict)
+    """Overrides of the forward candidate's ``ForwardConfig`` settings (e.g. {"episodes": 10})."""
+    candidate_criterion: str = "error"
+    """How the forward candidate and the α choice are compared: the weighted held-out action
+    disagreement ("error") or base loss ("loss"), both on each candidate's own roll-out ratio."""
+
+    def check(self) -> None:
+        from alice_il.types import check_choice
+
+        super().check()
+        if self.forward_candidate and (self.alpha_grid is None or self.alpha_selection != "val-weighted"):
+            raise ValueError("forward_candidate compares the forward policy's criterion with the α choice's: it needs "
+                             "alpha_grid and alpha_selection = 'val-weighted' (or set forward_candidate = false)")
+        check_choice("candidate_criterion", self.candidate_criterion, ("error", "loss"))
+        if self.forward_candidate:
+            forward_config(self).check()
+
+
+def needs(cfg: Any) -> frozenset[str]:
+    state = cfg.forward_candidate or cfg.ratio_on == "state"  # forward training restores roll-in checkpoints
+    return frozenset({"demos", "sim_state"} if state else {"demos"})
 
 
 @algorithm("alice", config=AliceConfig, needs={"demos"}, needs_for=needs,
-           no_state_hint="use --param ratio_on=obs (a density ratio on observations)", val_fraction=0.2)
+           no_state_hint="use --param forward_candidate=false --param ratio_on=obs (a density ratio on observations)",
+           val_fraction=0.2)
 def train(task: TrainInputs, cfg: AliceConfig) -> TrainResult:
-    """ALICE (recommended default): ALICE-Cov iterative, α ∈ {0, 0.5, 1} by validation, BC where uncovered,
-    the choice refitted on all demonstrations."""
+    """ALICE (recommended default): ALICE-Cov iterative, α ∈ {0, 0.5, 1} by validation, or the forward
+    policy where its criterion is lower; BC where uncovered; the choice refitted on all demonstrations."""
     res = train_alice_cov_iterative(task.demos, task.env_id, task.space, cfg, task.seeds, env_kwargs=task.env_kwargs,
                                     progress=task.progress)
+    if cfg.forward_candidate:
+        res = _with_forward(task, cfg, res)
     for p in res.policies:
         p.info["algo"] = "alice"
     return train_result(res)
+
+
+def forward_config(cfg: AliceConfig, val_fraction: float | None = None) -> ForwardConfig:
+    """The forward candidate's settings: ALICE-Cov forward's defaults with this run's ratio settings
+    (α = 1) and learner; ``val_fraction`` overrides the learner's split (0: the refit on everything)."""
+    shared = {f.name: getattr(cfg, f.name) for f in fields(CovConfig)} | {"alpha": 1.0}
+    bc = cfg.bc if val_fraction is None else replace(cfg.bc, val_fraction=val_fraction)
+    names = {f.name for f in fields(ForwardConfig)} - set(shared) - {"bc"}
+    for k in cfg.forward_options:
+        if k not in names:
+            raise ValueError(f"forward_options: unknown key {k!r}; ALICE-Cov forward's own settings: {', '.join(sorted(names))}")
+    return ForwardConfig(**shared, **cfg.forward_options, bc=bc)
+
+
+def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovResult:
+    """Train the forward candidate on every seed, score it and the seed's iterative choice (both as
+    fitted on the same 80%) by one procedure, and return the forward policy where its criterion is
+    strictly lower (never when the coverage gate fired)."""
+    fwd = train_alice_cov_forward(task.demos, task.env_id, task.space, forward_config(cfg), task.seeds,
+                                  env_kwargs=task.env_kwargs, progress=task.progress)
+    scorer = _Scorer(task, cfg)
+    won = []
+    for m, info in enumerate(res.info):
+        iterative = res.also_evaluate[m][f"alpha_{info['alpha_selected']:g}"]  # the α choice as fitted on 80%
+        it, fw = scorer.score(m, iterative, 0), scorer.score(m, fwd.policies[m], 1)
+        key = {"error": 1, "loss": 0}[cfg.candidate_criterion]
+        win = bool(not info["coverage_gate"] and fw[key] < it[key])  # NaN never wins
+        info.update({"candidate": "forward" if win else "iterative", "candidate_criterion": cfg.candidate_criterion,
+                     "iterative_score": {"loss": it[0], "error": it[1], "rollout_return": it[2]},
+                     "forward_score": {"loss": fw[0], "error": fw[1], "rollout_return": fw[2]},
+                     "env_steps": int(info["env_steps"] + fwd.info[m]["env_steps"])})
+        res.also_evaluate[m]["forward"] = fwd.policies[m]
+        if win:
+            won.append(m)
+    final = list(fwd.policies)
+    if won and cfg.refit_all:
+        sub = train_alice_cov_forward([task.demos[m] for m in won], task.env_id, task.space,
+                                      forward_config(cfg, val_fraction=0.0), [task.seeds[m] for m in won],
+                                      env_kwargs=task.env_kwargs, progress=task.progress)
+        for j, m in enumerate(won):
+            final[m] = sub.policies[j]
+    for m, info in enumerate(res.info):
+        if m in won:
+            info.update({k: v for k, v in fwd.info[m].items() if k not in ("expert_queries", "env_steps")})
+            res.policies[m] = final[m]
+        res.policies[m].info.update(info)
+    return res
+
+
+class _Scorer:
+    """One query-free score for any candidate policy of a seed: its own roll-outs (``episodes``), a
+    ratio r̂ fitted between their states and the seed's expert states, and on the seed's held-out
+    expert rows (each under the policy of its time step) the r̂**alpha_eval-weighted base loss and
+    action disagreement, with the iterative criterion's clip and self-normalisation."""
+
+    def __init__(self, task: TrainInputs, cfg: AliceConfig) -> None:
+        self.task, self.cfg = task, cfg
+        self.pcfg = cfg.bc.policy.resolved(task.space)
+        self.rows = expert_rows(task.demos, task.seeds, self.pcfg, task.space, cfg.bc.val_fraction)
+        self.th = self.rows.horizon if cfg.time_feature else None
+        r = self.rows
+        self.ex_x = ratio_inputs(r.obs, r.states, r.t, cfg, self.pcfg, task.space, time_horizon=self.th)
+
+    def score(self, m: int, policy: Policy, k: int) -> tuple[float, float, float]:
+        """(weighted held-out loss, weighted held-out disagreement, mean roll-out return) of candidate ``k``."""
+        task, cfg, rows, pool = self.task, self.cfg, self.rows, self.rows.pool
+        seed = task.seeds[m]
+        trajs = rollout(task.env_id, policy, cfg.episodes, seed=streams.reset_seed(seed, "cov-score-rollout", k),
+                        env_kwargs=task.env_kwargs, record_states=cfg.ratio_on == "state")
+        lo, ls, lt = trajectory_rows(trajs)
+        lx = ratio_inputs(lo, ls, lt, cfg, self.pcfg, task.space, time_horizon=self.th)
+        mine = np.flatnonzero(rows.member == m)
+        _, ratio, _ = cov_weights(lx, self.ex_x[mine], replace(cfg, alpha=1.0),
+                                  seed=streams.reset_seed(seed, "cov-score-ratio", k))
+        wc = np.zeros(len(pool.X))
+        wc[mine] = weights(ratio, alpha=cfg.alpha_eval, clip=cfg.clip, self_normalize=cfg.self_normalize)
+        v = pool.val_idx[m]
+        loss, err = np.zeros(len(v)), np.zeros(len(v))
+        for t in np.unique(rows.t[v]):
+            at = rows.t[v] == t
+            p_t = policy.at(int(t)) if isinstance(policy, TimeIndexedPolicy) else policy
+            assert isinstance(p_t, LearnerPolicy)
+            loss[at] = row_losses(p_t, pool.X[v[at]], pool.Y[v[at]])
+            err[at] = action_errors(_actions(p_t, pool.X[v[at]]), np.asarray(pool.Y[v[at]]), task.space)[0]
+        w, ret = wc[v], float(np.mean([tr.ret for tr in trajs]))
+        if not (len(v) and w.sum() > 0):
+            return math.nan, math.nan, ret
+        return float((loss * w).sum() / w.sum()), float((err * w).sum() / w.sum()), ret
+
+
+def _actions(policy: LearnerPolicy, X: np.ndarray) -> np.ndarray:
+    """Greedy actions of ``policy`` on feature rows ``X`` (the pool's, before standardisation)."""
+    x = torch.from_numpy(((X - policy.mean) / policy.std).astype(np.float32))[None]
+    with torch.no_grad():
+        return np.asarray(greedy(policy.model(x)[0], policy.cfg, policy.space))
