@@ -132,7 +132,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "shipped PPO expert.",
         "calibration": "easy-mujoco (7 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 5348.5 ± 112.2, "
         "BC 5330.1 ± 258.7, BC+H 5371.7 ± 125.2; diagnose (3 seeds, 3k steps): EASY, score 1.07, held-out error "
-        "0.0009, mismatch 0.0006, coverage 0.99, ratio q99 1.55.",
+        "0.0009, mismatch 0.0006, coverage 0.99, ratio q99 1.55. New BC (2026-12-18, seeds 0-4): 5451.9 ± 185.2.",
     },
     "halfcheetah/goldilocks": {
         "regime": "goldilocks",
@@ -143,7 +143,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "(bounded ratio).",
         "calibration": "mujoco-algos (5 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 5415.5, BC 684.6 "
         "(mismatch 0.335), BC+H 1807.4, DAgger 4341.0 (better on 5 of 5 seeds, 50k queries); diagnose (3 seeds, 3k "
-        "steps): GOLDILOCKS, BC score 0.165, held-out error 0.015 vs mismatch 0.048, coverage 0.96, ratio q99 26.",
+        "steps): GOLDILOCKS, BC score 0.165, held-out error 0.015 vs mismatch 0.048, coverage 0.96, ratio q99 26. "
+        "New BC (2026-12-18, seeds 0-4): BC 800.8 ± 500.1, DAgger 4372.6 (+3571.8 [+2676.0, +4040.7], 5/5 seeds).",
     },
     "hopper/easy": {
         "regime": "easy",

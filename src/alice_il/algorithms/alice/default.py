@@ -19,8 +19,8 @@ candidate is fitted again on all of them (α = 0 or the gate: exactly the librar
 Revision 4 (``forward_candidate = True``; off by default until calibrated): ALICE-Cov forward
 (one policy per time step, α = 1, its library defaults, fitted on the same 80%) joins the
 candidates. The forward policy and the seed's α choice (as fitted on the 80%) are scored by one
-procedure — each candidate's own roll-outs (``episodes``), a ratio fitted between their states
-and the expert's, and on the held-out expert rows (each under the policy of its time step) the
+procedure — each candidate's own roll-outs (``episodes``), a time-aware ratio r̂(s, t) fitted between
+their states and the expert's, and on the held-out expert rows (each under the policy of its time step) the
 r̂**alpha_eval-weighted action disagreement (``candidate_criterion = "error"``) or base loss —
 and the forward policy wins a seed only with a strictly lower score, never past the coverage
 gate; a forward win is fitted again on all demonstrations.
@@ -158,15 +158,18 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovRes
 
 class _Scorer:
     """One query-free score for any candidate policy of a seed: its own roll-outs (``episodes``), a
-    ratio r̂ fitted between their states and the seed's expert states, and on the seed's held-out
-    expert rows (each under the policy of its time step) the r̂**alpha_eval-weighted base loss and
-    action disagreement, with the iterative criterion's clip and self-normalisation."""
+    ratio r̂(s, t) fitted between their (state, t / T) rows and the seed's expert ones, and on the
+    seed's held-out expert rows (each under the policy of its time step) the r̂**alpha_eval-weighted
+    base loss and action disagreement, with the iterative criterion's clip and self-normalisation.
+    The ratio is time-aware for every candidate: a time-indexed policy's loss depends on (s, t),
+    so weighting by r̂(s) alone would score it on the expert's timing rather than its own (for a
+    stationary policy the two weightings estimate the same loss)."""
 
     def __init__(self, task: TrainInputs, cfg: AliceConfig) -> None:
         self.task, self.cfg = task, cfg
         self.pcfg = cfg.bc.policy.resolved(task.space)
         self.rows = expert_rows(task.demos, task.seeds, self.pcfg, task.space, cfg.bc.val_fraction)
-        self.th = self.rows.horizon if cfg.time_feature else None
+        self.th = self.rows.horizon  # a time-aware ratio r̂(s, t): a time-indexed candidate acts by t
         r = self.rows
         self.ex_x = ratio_inputs(r.obs, r.states, r.t, cfg, self.pcfg, task.space, time_horizon=self.th)
 
