@@ -427,7 +427,8 @@ def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert):
     rev4 = runner.run_cell(replace(cfg, params={**cfg.params, **fwd}), seeds, store=None, progress=False)
     for a, b in zip(rev3, rev4):
         assert b["candidate"] in ("iterative", "forward") and b["expert_queries"] == 0
-        assert set(b["forward_score"]) == {"loss", "error", "rollout_return"} and "forward_return" in b
+        assert {"loss", "error", "loss_t", "error_t", "coverage", "coverage_t", "rollout_return"} == set(b["forward_score"])
+        assert "forward_return" in b
         crit = b["candidate_criterion"]
         lower = b["forward_score"][crit] < b["iterative_score"][crit]
         assert (lower and not b["coverage_gate"]) == (b["candidate"] == "forward")

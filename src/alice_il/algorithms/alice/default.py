@@ -48,6 +48,7 @@ from alice_il.algorithms.alice.ratio import CovConfig, cov_weights, expert_rows,
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.data import rollout
 from alice_il.density import weights
+from alice_il.density.support import coverage
 from alice_il.metrics import action_errors
 from alice_il.policies import LearnerPolicy
 from alice_il.policies.heads import greedy
@@ -75,7 +76,10 @@ class AliceConfig(IterativeConfig):
     """Overrides of the forward candidate's ``ForwardConfig`` settings (e.g. {"episodes": 10})."""
     candidate_criterion: str = "error"
     """How the forward candidate and the α choice are compared: the weighted held-out action
-    disagreement ("error") or base loss ("loss"), both on each candidate's own roll-out ratio."""
+    disagreement ("error") or base loss ("loss") on each candidate's own roll-out ratio, or the
+    same with a time-aware ratio ("error_t", "loss_t")."""
+    candidate_coverage: bool = False
+    """The forward candidate also needs a coverage of its roll-out states no lower than the α choice's."""
 
     def check(self) -> None:
         from alice_il.types import check_choice
@@ -84,7 +88,7 @@ class AliceConfig(IterativeConfig):
         if self.forward_candidate and (self.alpha_grid is None or self.alpha_selection != "val-weighted"):
             raise ValueError("forward_candidate compares the forward policy's criterion with the α choice's: it needs "
                              "alpha_grid and alpha_selection = 'val-weighted' (or set forward_candidate = false)")
-        check_choice("candidate_criterion", self.candidate_criterion, ("error", "loss"))
+        check_choice("candidate_criterion", self.candidate_criterion, ("error", "loss", "error_t", "loss_t"))
         if self.forward_candidate:
             forward_config(self).check()
 
@@ -132,11 +136,9 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovRes
     for m, info in enumerate(res.info):
         iterative = res.also_evaluate[m][f"alpha_{info['alpha_selected']:g}"]  # the α choice as fitted on 80%
         it, fw = scorer.score(m, iterative, 0), scorer.score(m, fwd.policies[m], 1)
-        key = {"error": 1, "loss": 0}[cfg.candidate_criterion]
-        win = bool(not info["coverage_gate"] and fw[key] < it[key])  # NaN never wins
+        win = bool(not info["coverage_gate"] and _forward_wins(fw, it, cfg))
         info.update({"candidate": "forward" if win else "iterative", "candidate_criterion": cfg.candidate_criterion,
-                     "iterative_score": {"loss": it[0], "error": it[1], "rollout_return": it[2]},
-                     "forward_score": {"loss": fw[0], "error": fw[1], "rollout_return": fw[2]},
+                     "iterative_score": it, "forward_score": fw,
                      "env_steps": int(info["env_steps"] + fwd.info[m]["env_steps"])})
         res.also_evaluate[m]["forward"] = fwd.policies[m]
         if win:
@@ -156,36 +158,37 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovRes
     return res
 
 
+def _forward_wins(fw: dict[str, float], it: dict[str, float], cfg: AliceConfig) -> bool:
+    """The forward candidate's score is strictly lower (NaN never wins) and, with
+    ``candidate_coverage``, its roll-outs are no less covered by the demonstrations."""
+    c = cfg.candidate_criterion
+    return bool(fw[c] < it[c] and (not cfg.candidate_coverage or fw["coverage"] >= it["coverage"]))
+
+
 class _Scorer:
-    """One query-free score for any candidate policy of a seed: its own roll-outs (``episodes``), a
-    ratio r̂(s, t) fitted between their (state, t / T) rows and the seed's expert ones, and on the
-    seed's held-out expert rows (each under the policy of its time step) the r̂**alpha_eval-weighted
-    base loss and action disagreement, with the iterative criterion's clip and self-normalisation.
-    The ratio is time-aware for every candidate: a time-indexed policy's loss depends on (s, t),
-    so weighting by r̂(s) alone would score it on the expert's timing rather than its own (for a
-    stationary policy the two weightings estimate the same loss)."""
+    """One query-free score for any candidate policy of a seed, from its own roll-outs
+    (``episodes``). On the seed's held-out expert rows (each under the policy of its time step):
+    the base loss and the action disagreement, weighted by r̂**alpha_eval of a ratio fitted between
+    the roll-out states and the seed's expert states (``loss``, ``error``) or of a time-aware ratio
+    r̂(s, t) on (state, t / T) rows (``loss_t``, ``error_t``: a time-indexed policy acts by t, so its
+    loss depends on (s, t)), with the iterative criterion's clip and self-normalisation; and the
+    coverage of the roll-out states by the demonstrations' support (``coverage``, and on (s, t / T)
+    rows ``coverage_t``) — importance weights on expert rows cannot see states the expert never
+    visited, the coverage can."""
 
     def __init__(self, task: TrainInputs, cfg: AliceConfig) -> None:
         self.task, self.cfg = task, cfg
         self.pcfg = cfg.bc.policy.resolved(task.space)
-        self.rows = expert_rows(task.demos, task.seeds, self.pcfg, task.space, cfg.bc.val_fraction)
-        self.th = self.rows.horizon  # a time-aware ratio r̂(s, t): a time-indexed candidate acts by t
-        r = self.rows
-        self.ex_x = ratio_inputs(r.obs, r.states, r.t, cfg, self.pcfg, task.space, time_horizon=self.th)
+        self.rows = r = expert_rows(task.demos, task.seeds, self.pcfg, task.space, cfg.bc.val_fraction)
+        self.ex = {th: ratio_inputs(r.obs, r.states, r.t, cfg, self.pcfg, task.space, time_horizon=th)
+                   for th in (None, r.horizon)}
 
-    def score(self, m: int, policy: Policy, k: int) -> tuple[float, float, float]:
-        """(weighted held-out loss, weighted held-out disagreement, mean roll-out return) of candidate ``k``."""
+    def score(self, m: int, policy: Policy, k: int) -> dict[str, float]:
+        """Candidate ``k``'s score fields (class docstring) and the mean return of its roll-outs."""
         task, cfg, rows, pool = self.task, self.cfg, self.rows, self.rows.pool
         seed = task.seeds[m]
         trajs = rollout(task.env_id, policy, cfg.episodes, seed=streams.reset_seed(seed, "cov-score-rollout", k),
                         env_kwargs=task.env_kwargs, record_states=cfg.ratio_on == "state")
-        lo, ls, lt = trajectory_rows(trajs)
-        lx = ratio_inputs(lo, ls, lt, cfg, self.pcfg, task.space, time_horizon=self.th)
-        mine = np.flatnonzero(rows.member == m)
-        _, ratio, _ = cov_weights(lx, self.ex_x[mine], replace(cfg, alpha=1.0),
-                                  seed=streams.reset_seed(seed, "cov-score-ratio", k))
-        wc = np.zeros(len(pool.X))
-        wc[mine] = weights(ratio, alpha=cfg.alpha_eval, clip=cfg.clip, self_normalize=cfg.self_normalize)
         v = pool.val_idx[m]
         loss, err = np.zeros(len(v)), np.zeros(len(v))
         for t in np.unique(rows.t[v]):
@@ -194,10 +197,21 @@ class _Scorer:
             assert isinstance(p_t, LearnerPolicy)
             loss[at] = row_losses(p_t, pool.X[v[at]], pool.Y[v[at]])
             err[at] = action_errors(_actions(p_t, pool.X[v[at]]), np.asarray(pool.Y[v[at]]), task.space)[0]
-        w, ret = wc[v], float(np.mean([tr.ret for tr in trajs]))
-        if not (len(v) and w.sum() > 0):
-            return math.nan, math.nan, ret
-        return float((loss * w).sum() / w.sum()), float((err * w).sum() / w.sum()), ret
+        lo, ls, lt = trajectory_rows(trajs)
+        mine = np.flatnonzero(rows.member == m)
+        out = {"rollout_return": float(np.mean([tr.ret for tr in trajs]))}
+        for th, sfx in ((None, ""), (rows.horizon, "_t")):
+            lx, ex = ratio_inputs(lo, ls, lt, cfg, self.pcfg, task.space, time_horizon=th), self.ex[th]
+            _, ratio, _ = cov_weights(lx, ex[mine], replace(cfg, alpha=1.0),
+                                      seed=streams.reset_seed(seed, "cov-score-ratio", k, th is not None))
+            wc = np.zeros(len(pool.X))
+            wc[mine] = weights(ratio, alpha=cfg.alpha_eval, clip=cfg.clip, self_normalize=cfg.self_normalize)
+            w = wc[v]
+            ok = len(v) and w.sum() > 0
+            out["loss" + sfx] = float((loss * w).sum() / w.sum()) if ok else math.nan
+            out["error" + sfx] = float((err * w).sum() / w.sum()) if ok else math.nan
+            out["coverage" + sfx] = coverage(lx, ex[pool.train_idx[m]], ex[v]) if len(v) else math.nan
+        return out
 
 
 def _actions(policy: LearnerPolicy, X: np.ndarray) -> np.ndarray:
