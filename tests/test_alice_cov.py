@@ -430,7 +430,7 @@ def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert):
         assert {"loss", "error", "loss_t", "error_t", "coverage", "coverage_t", "rollout_return"} == set(b["forward_score"])
         assert "forward_return" in b
         crit = b["candidate_criterion"]
-        lower = b["forward_score"][crit] < b["iterative_score"][crit]
+        lower = b["forward_score"][crit] < b["iterative_score"][crit]  # the default criterion: lower wins
         assert (lower and not b["coverage_gate"]) == (b["candidate"] == "forward")
         if b["candidate"] == "iterative":
             assert (a["return_mean"], a["mismatch"], a["alpha_selected"]) == (b["return_mean"], b["mismatch"],

@@ -55,6 +55,8 @@ from alice_il.policies.heads import greedy
 from alice_il.policies.nonstationary import TimeIndexedPolicy
 from alice_il.types import Policy
 
+CRITERIA = ("error", "loss", "error_t", "loss_t", "coverage_t")
+
 
 @dataclass(frozen=True)
 class AliceConfig(IterativeConfig):
@@ -77,7 +79,8 @@ class AliceConfig(IterativeConfig):
     candidate_criterion: str = "error"
     """How the forward candidate and the α choice are compared: the weighted held-out action
     disagreement ("error") or base loss ("loss") on each candidate's own roll-out ratio, or the
-    same with a time-aware ratio ("error_t", "loss_t")."""
+    same with a time-aware ratio ("error_t", "loss_t"); or "coverage_t": the higher coverage of the
+    candidate's roll-out (state, t / T) rows by the demonstrations' support wins."""
     candidate_coverage: bool = False
     """The forward candidate also needs a coverage of its roll-out states no lower than the α choice's."""
 
@@ -88,7 +91,7 @@ class AliceConfig(IterativeConfig):
         if self.forward_candidate and (self.alpha_grid is None or self.alpha_selection != "val-weighted"):
             raise ValueError("forward_candidate compares the forward policy's criterion with the α choice's: it needs "
                              "alpha_grid and alpha_selection = 'val-weighted' (or set forward_candidate = false)")
-        check_choice("candidate_criterion", self.candidate_criterion, ("error", "loss", "error_t", "loss_t"))
+        check_choice("candidate_criterion", self.candidate_criterion, CRITERIA)
         if self.forward_candidate:
             forward_config(self).check()
 
@@ -160,8 +163,11 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovRes
 
 def _forward_wins(fw: dict[str, float], it: dict[str, float], cfg: AliceConfig) -> bool:
     """The forward candidate's score is strictly lower (NaN never wins) and, with
-    ``candidate_coverage``, its roll-outs are no less covered by the demonstrations."""
+    ``candidate_coverage``, its roll-outs are no less covered by the demonstrations; with
+    ``candidate_criterion = "coverage_t"``, its roll-outs' (s, t) coverage is strictly higher."""
     c = cfg.candidate_criterion
+    if c == "coverage_t":  # the candidate whose own roll-outs stay more within the demonstrations' (s, t) support
+        return bool(fw[c] > it[c])
     return bool(fw[c] < it[c] and (not cfg.candidate_coverage or fw["coverage"] >= it["coverage"]))
 
 
