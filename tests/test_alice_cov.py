@@ -411,7 +411,8 @@ def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
         assert a["expert_queries"] == 0
 
 
-def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert):
+@pytest.mark.parametrize("criterion", ["error", "coverage_t"])
+def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert, criterion):
     """Revision 4's forward candidate: every seed's row records both candidates' scores; a seed the
     iterative choice keeps is the revision-3 row bit for bit, a seed the forward policy wins returns
     a time-indexed policy; bad forward options fail before any work."""
@@ -421,7 +422,7 @@ def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert):
 
     cfg = RunConfig(algo="alice", demos=4, steps=200, eval_episodes=3, heldout=1, max_steps=30, hidden=(16,),
                     expert="alice_il.experts.scripted:cartpole", params={"iterations": 1, "episodes": 3})
-    fwd = {"forward_candidate": True, "forward_options": {"episodes": 3, "steps_per_t": 5}}
+    fwd = {"forward_candidate": True, "forward_options": {"episodes": 3, "steps_per_t": 5}, "candidate_criterion": criterion}
     seeds = [0, 1, 2, 3]
     rev3 = runner.run_cell(cfg, seeds, store=None, progress=False)
     rev4 = runner.run_cell(replace(cfg, params={**cfg.params, **fwd}), seeds, store=None, progress=False)
@@ -430,8 +431,9 @@ def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert):
         assert {"loss", "error", "loss_t", "error_t", "coverage", "coverage_t", "rollout_return"} == set(b["forward_score"])
         assert "forward_return" in b
         crit = b["candidate_criterion"]
-        lower = b["forward_score"][crit] < b["iterative_score"][crit]  # the default criterion: lower wins
-        assert (lower and not b["coverage_gate"]) == (b["candidate"] == "forward")
+        f, i = b["forward_score"][crit], b["iterative_score"][crit]
+        better = f > i if crit == "coverage_t" else f < i  # coverage: higher wins; a loss: lower wins
+        assert (better and not b["coverage_gate"]) == (b["candidate"] == "forward")
         if b["candidate"] == "iterative":
             assert (a["return_mean"], a["mismatch"], a["alpha_selected"]) == (b["return_mean"], b["mismatch"],
                                                                                b["alpha_selected"])
