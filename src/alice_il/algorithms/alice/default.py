@@ -76,11 +76,12 @@ class AliceConfig(IterativeConfig):
     more candidate, scored against the α choice (module docstring)."""
     forward_options: dict = field(default_factory=dict)
     """Overrides of the forward candidate's ``ForwardConfig`` settings (e.g. {"episodes": 10})."""
-    candidate_criterion: str = "error"
+    candidate_criterion: str = "coverage_t"
     """How the forward candidate and the α choice are compared: the weighted held-out action
     disagreement ("error") or base loss ("loss") on each candidate's own roll-out ratio, or the
-    same with a time-aware ratio ("error_t", "loss_t"); or "coverage_t": the higher coverage of the
-    candidate's roll-out (state, t / T) rows by the demonstrations' support wins."""
+    same with a time-aware ratio ("error_t", "loss_t"); or "coverage_t" (chosen on the calibration
+    seeds, docs/alice-cov.md): the higher coverage of the candidate's roll-out (state, t / T) rows
+    by the demonstrations' support wins."""
     candidate_coverage: bool = False
     """The forward candidate also needs a coverage of its roll-out states no lower than the α choice's."""
 
