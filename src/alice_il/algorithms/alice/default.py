@@ -16,14 +16,13 @@ Revision 3 (``refit_all = True``, after the first confirmation block): the 20% o
 held out for the choice cost the returned policy data — on the Easy yellow light even α = 0
 seeds returned a BC fitted on 80% of the demonstrations, below the library's BC — so the chosen
 candidate is fitted again on all of them (α = 0 or the gate: exactly the library's BC).
-Revision 4 (``forward_candidate = True``; off by default until calibrated): ALICE-Cov forward
+Revision 4 (``forward_candidate = True``; off by default until confirmed): ALICE-Cov forward
 (one policy per time step, α = 1, its library defaults, fitted on the same 80%) joins the
-candidates. The forward policy and the seed's α choice (as fitted on the 80%) are scored by one
-procedure — each candidate's own roll-outs (``episodes``), a time-aware ratio r̂(s, t) fitted between
-their states and the expert's, and on the held-out expert rows (each under the policy of its time step) the
-r̂**alpha_eval-weighted action disagreement (``candidate_criterion = "error"``) or base loss —
-and the forward policy wins a seed only with a strictly lower score, never past the coverage
-gate; a forward win is fitted again on all demonstrations.
+candidates. Both it and the seed's α choice (as fitted on the 80%) are scored from their own
+roll-outs (``_Scorer``); by default (``candidate_criterion = "coverage_t"``, chosen on the
+calibration seeds) the forward policy wins a seed when its roll-outs' (state, t / T) rows are more
+often inside the demonstrations' support, never past the coverage gate; a forward win is fitted
+again on all demonstrations.
 """
 
 from __future__ import annotations
@@ -33,7 +32,6 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
-import torch
 
 from alice_il import seeds as streams
 from alice_il.algorithms.alice.cov import train_result
@@ -42,6 +40,7 @@ from alice_il.algorithms.alice.iterative import (
     CovResult,
     IterativeConfig,
     row_losses,
+    row_outputs,
     train_alice_cov_iterative,
 )
 from alice_il.algorithms.alice.ratio import CovConfig, cov_weights, expert_rows, ratio_inputs, trajectory_rows
@@ -82,8 +81,6 @@ class AliceConfig(IterativeConfig):
     same with a time-aware ratio ("error_t", "loss_t"); or "coverage_t" (chosen on the calibration
     seeds, docs/alice-cov.md): the higher coverage of the candidate's roll-out (state, t / T) rows
     by the demonstrations' support wins."""
-    candidate_coverage: bool = False
-    """The forward candidate also needs a coverage of its roll-out states no lower than the α choice's."""
 
     def check(self) -> None:
         from alice_il.types import check_choice
@@ -163,13 +160,10 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovRes
 
 
 def _forward_wins(fw: dict[str, float], it: dict[str, float], cfg: AliceConfig) -> bool:
-    """The forward candidate's score is strictly lower (NaN never wins) and, with
-    ``candidate_coverage``, its roll-outs are no less covered by the demonstrations; with
-    ``candidate_criterion = "coverage_t"``, its roll-outs' (s, t) coverage is strictly higher."""
+    """Coverage ("coverage_t"): the forward candidate's is strictly higher; a loss or error: strictly
+    lower (NaN never wins)."""
     c = cfg.candidate_criterion
-    if c == "coverage_t":  # the candidate whose own roll-outs stay more within the demonstrations' (s, t) support
-        return bool(fw[c] > it[c])
-    return bool(fw[c] < it[c] and (not cfg.candidate_coverage or fw["coverage"] >= it["coverage"]))
+    return bool(fw[c] > it[c]) if c == "coverage_t" else bool(fw[c] < it[c])
 
 
 class _Scorer:
@@ -203,7 +197,8 @@ class _Scorer:
             p_t = policy.at(int(t)) if isinstance(policy, TimeIndexedPolicy) else policy
             assert isinstance(p_t, LearnerPolicy)
             loss[at] = row_losses(p_t, pool.X[v[at]], pool.Y[v[at]])
-            err[at] = action_errors(_actions(p_t, pool.X[v[at]]), np.asarray(pool.Y[v[at]]), task.space)[0]
+            acts = greedy(row_outputs(p_t, pool.X[v[at]]), p_t.cfg, p_t.space)
+            err[at] = action_errors(np.asarray(acts), np.asarray(pool.Y[v[at]]), task.space)[0]
         lo, ls, lt = trajectory_rows(trajs)
         mine = np.flatnonzero(rows.member == m)
         out = {"rollout_return": float(np.mean([tr.ret for tr in trajs]))}
@@ -220,9 +215,3 @@ class _Scorer:
             out["coverage" + sfx] = coverage(lx, ex[pool.train_idx[m]], ex[v]) if len(v) else math.nan
         return out
 
-
-def _actions(policy: LearnerPolicy, X: np.ndarray) -> np.ndarray:
-    """Greedy actions of ``policy`` on feature rows ``X`` (the pool's, before standardisation)."""
-    x = torch.from_numpy(((X - policy.mean) / policy.std).astype(np.float32))[None]
-    with torch.no_grad():
-        return np.asarray(greedy(policy.model(x)[0], policy.cfg, policy.space))

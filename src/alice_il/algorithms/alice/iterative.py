@@ -168,13 +168,19 @@ def rollout_seed(seed: int, iteration: int) -> int:
     return streams.reset_seed(seed, "cov-rollout", iteration)
 
 
+def row_outputs(policy: LearnerPolicy, X: np.ndarray) -> torch.Tensor:
+    """``policy``'s network outputs on feature rows ``X`` (n, F; the pool's, before standardisation)."""
+    x = torch.from_numpy(((X - policy.mean) / policy.std).astype(np.float32))[None]
+    with torch.no_grad():
+        return policy.model(x)[0]
+
+
 def row_losses(policy: LearnerPolicy, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """Base imitation loss of ``policy`` on feature rows ``X`` (n, F) with labels ``Y``."""
     if len(X) == 0:
         return np.zeros(0)
-    x = torch.from_numpy(((X - policy.mean) / policy.std).astype(np.float32))[None]
     with torch.no_grad():
-        out = policy.model(x)[0]
+        out = row_outputs(policy, X)
         return imitation_loss(out, torch.from_numpy(np.asarray(Y)), policy.cfg, policy.space).double().numpy()
 
 
