@@ -237,6 +237,17 @@ def test_minimising_the_fail_loss_moves_a_wrong_policy_towards_the_expert(demos,
     assert agree() > max(before, 0.6) + 0.1
 
 
+def test_fail_learning_rate_default_depends_on_the_action_space():
+    """lr = None: 1e-3 for discrete actions (the calibrated classic-control rows), 1e-4 for
+    continuous ones (at 1e-3 the continuous update degrades its BC start on MuJoCo); an explicit
+    lr wins, and a non-positive one is refused with its name."""
+    discrete, continuous = space_of(make(CARTPOLE)), space_of(make("Pendulum-v1"))
+    assert FAILConfig().learning_rate(discrete) == 1e-3 and FAILConfig().learning_rate(continuous) == 1e-4
+    assert FAILConfig(lr=3e-3).learning_rate(continuous) == 3e-3
+    with pytest.raises(ValueError, match="lr"):
+        FAILConfig(lr=0.0).check()
+
+
 def test_continuous_score_function_gradient_is_finite_and_nonzero():
     env_id = "Pendulum-v1"
     sp = space_of(make(env_id))

@@ -91,8 +91,10 @@ class FAILConfig:
     """Forward: gradient steps of each per-step fit (full batch: all roll-ins alive at t)."""
     batch_size: int = 512
     """Learner rows per member per update (all rows when fewer)."""
-    lr: float = 1e-3
-    """Adam learning rate of the FAIL refits."""
+    lr: float | None = None
+    """Adam learning rate of the FAIL refits; None: 1e-3 for discrete actions, 1e-4 for continuous
+    ones (at 1e-3 the continuous update leaves its trust region and degrades the BC start on every
+    MuJoCo task measured; 1e-4 helps on Hopper and is kept or neutral on HalfCheetah)."""
     time_buckets: int = 10
     """Iterative ALICE-FAIL: equal-width time buckets over the horizon, one MMD each (1 = pool all t)."""
     features: str = "rff"
@@ -148,10 +150,17 @@ class FAILConfig:
             check_range("n_features", self.n_features, 2, 100_000, integer=True)
             if self.n_features % 2:
                 raise ValueError(f"n_features must be an even number >= 2, got {self.n_features}")
-        check_range("lr", self.lr, 0, None, lo_open=True)
+        if self.lr is not None:
+            check_range("lr", self.lr, 0, None, lo_open=True)
         check_range("ratio_clip", self.ratio_clip, 0, 1, lo_open=True, hi_open=True)
         for key, x in (("bc_weight", self.bc_weight), ("bandwidth", self.bandwidth), ("target_kl", self.target_kl)):
             check_range(key, x, 0, None)
+
+    def learning_rate(self, space: Space) -> float:
+        """The refits' Adam learning rate for actions in ``space`` (``lr``'s None rule)."""
+        if self.lr is not None:
+            return self.lr
+        return 1e-3 if space.discrete else 1e-4
 
 
 def train_alice_fail(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FAILConfig,

@@ -245,7 +245,7 @@ def fit_fail(
     ``resample``, or without it the end of the fit).
     """
     S = len(rows.n)
-    opt = FastAdamW(list(model.parameters()), cfg.lr, 0.0)  # Adam: AdamW without weight decay
+    opt = FastAdamW(list(model.parameters()), cfg.learning_rate(space), 0.0)  # Adam: AdamW without weight decay
     held: torch.Tensor | None = None
     tail = max(1, steps // 4)
     loss_acc, div_acc = np.zeros(S), np.zeros(S)
