@@ -388,18 +388,23 @@ def test_runner_alpha_grid_rows_evaluate_every_candidate():
                         progress=False)
 
 
-def test_recommended_alice_is_alice_cov_with_alpha_by_validation():
-    """``alice`` (the recommended default) is ALICE-Cov iterative with α ∈ {0, 0.5, 1} picked per
-    seed by the query-free criterion, refits from scratch, the coverage gate at 0.5 and the choice
-    refitted on all demonstrations: the same row, field for field, as alice-cov with those params."""
+def test_recommended_alice_without_forward_is_alice_cov_with_alpha_by_validation():
+    """``alice`` with its forward candidate off (revision 3) is ALICE-Cov iterative with α ∈ {0,
+    0.5, 1} picked per seed by the query-free criterion, refits from scratch, the coverage gate at
+    0.5 and the choice refitted on all demonstrations: the same row, field for field, as alice-cov
+    with those params. The default (revision 4) turns the forward candidate on."""
     from dataclasses import replace
 
+    from alice_il.algorithms.alice.default import AliceConfig
     from alice_il.experiments import runner
 
+    assert AliceConfig().forward_candidate and AliceConfig().candidate_criterion == "coverage_t"
     cfg = RunConfig(algo="alice", demos=3, steps=100, eval_episodes=2, heldout=1, max_steps=30, hidden=(16,),
-                    expert="alice_il.experts.scripted:cartpole", params={"iterations": 1, "episodes": 2})
+                    expert="alice_il.experts.scripted:cartpole",
+                    params={"iterations": 1, "episodes": 2, "forward_candidate": False})
     row = runner.run_cell(cfg, [0, 1], store=None, progress=False)
-    ref = runner.run_cell(replace(cfg, algo="alice-cov", params={**cfg.params, "alpha_grid": [0.0, 0.5, 1.0],
+    params = {k: v for k, v in cfg.params.items() if k != "forward_candidate"}
+    ref = runner.run_cell(replace(cfg, algo="alice-cov", params={**params, "alpha_grid": [0.0, 0.5, 1.0],
                                                                    "warm_start": False, "min_coverage": 0.5,
                                                                    "refit_all": True}),
                           [0, 1], store=None, progress=False)
@@ -421,7 +426,8 @@ def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert, crit
     from alice_il.experiments import runner
 
     cfg = RunConfig(algo="alice", demos=4, steps=200, eval_episodes=3, heldout=1, max_steps=30, hidden=(16,),
-                    expert="alice_il.experts.scripted:cartpole", params={"iterations": 1, "episodes": 3})
+                    expert="alice_il.experts.scripted:cartpole",
+                    params={"iterations": 1, "episodes": 3, "forward_candidate": False})
     fwd = {"forward_candidate": True, "forward_options": {"episodes": 3, "steps_per_t": 5}, "candidate_criterion": criterion}
     seeds = [0, 1, 2, 3]
     rev3 = runner.run_cell(cfg, seeds, store=None, progress=False)

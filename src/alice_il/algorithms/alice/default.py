@@ -16,7 +16,9 @@ Revision 3 (``refit_all = True``, after the first confirmation block): the 20% o
 held out for the choice cost the returned policy data — on the Easy yellow light even α = 0
 seeds returned a BC fitted on 80% of the demonstrations, below the library's BC — so the chosen
 candidate is fitted again on all of them (α = 0 or the gate: exactly the library's BC).
-Revision 4 (``forward_candidate = True``; off by default until confirmed): ALICE-Cov forward
+Revision 4 (``forward_candidate = True``, the default since its confirmation on seeds 1030-1039:
+Goldilocks above BC on all three classic presets, Easy never significantly below, Hard = BC by the
+gate; docs/alice-cov.md): ALICE-Cov forward
 (one policy per time step, α = 1, its library defaults, fitted on the same 80%) joins the
 candidates. Both it and the seed's α choice (as fitted on the 80%) are scored from their own
 roll-outs (``_Scorer``); by default (``candidate_criterion = "coverage_t"``, chosen on the
@@ -70,9 +72,9 @@ class AliceConfig(IterativeConfig):
     """Below this coverage of the BC start's roll-out states by the demonstrations: the BC start."""
     refit_all: bool = True
     """The chosen candidate fitted again on all demonstrations (the BC start: the library's BC)."""
-    forward_candidate: bool = False
-    """Revision 4, under calibration (off by default): ALICE-Cov forward (α = 1, its defaults) as one
-    more candidate, scored against the α choice (module docstring)."""
+    forward_candidate: bool = True
+    """Revision 4: ALICE-Cov forward (α = 1, its defaults) as one more candidate, scored against the
+    α choice (module docstring); false gives revision 3 (α by validation only)."""
     forward_options: dict = field(default_factory=dict)
     """Overrides of the forward candidate's ``ForwardConfig`` settings (e.g. {"episodes": 10})."""
     candidate_criterion: str = "coverage_t"
