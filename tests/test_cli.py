@@ -112,6 +112,11 @@ def test_bench_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
     report = (out / "report.md").read_text()
     assert "Partial report" in report and "CartPole-v1 bc-h demos=4: 0/2 seeds" in report
     assert "| CartPole-v1 | default | 4 | bc | 2 |" in report
+    # with nothing stored for the suite, --report-only refuses and keeps the report already written
+    suite.write_text(suite.read_text().replace("steps = 300", "steps = 301"))
+    assert cli.main(["bench", str(suite), "--out", str(out), "--quiet", "--report-only"]) == 2
+    assert "no stored rows of suite 'tiny'" in capsys.readouterr().err
+    assert (out / "report.md").read_text() == report
     capsys.readouterr()
 
 

@@ -75,6 +75,9 @@ def run_suite(
         if not report_only:  # a stored row of another suite (or of `run`) now belongs to this one too
             store.add_member([pc.keys[s] for s, r in pc.rows.items() if not r.get("stale")], suite.name)
     if report_only:
+        if not any(pc.rows for pc in plan):  # an empty report would replace a real one in out_dir
+            raise ConfigError(f"--report-only: no stored rows of suite {suite.name!r} for this code in {store.path}; "
+                              f"run `alice-il bench {suite.name}` first (or add --reuse-stale for rows of other code)")
         return _write_report(suite, plan, out_dir, partial=True)
     # workers of a remote cluster cannot write into this machine's folders: only local jobs log
     remote = backend == "ray" and bool(address or os.environ.get("RAY_ADDRESS"))
