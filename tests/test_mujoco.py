@@ -12,13 +12,18 @@ pytest.importorskip("mujoco")
 
 MUJOCO = ("HalfCheetah-v5", "Reacher-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "alice_il/AntNoContact-v5")
 SHIPPED = [e for e in MUJOCO if e in shipped_experts()]
-#: Thresholds the shipped experts must clear (issue 6): a convincing expert, not just "trained".
-TARGET = {"HalfCheetah-v5": 4500.0, "Reacher-v5": -5.0, "Hopper-v5": 3000.0, "Walker2d-v5": 3500.0,
-          "Ant-v5": 3000.0, "alice_il/AntNoContact-v5": 3000.0}
+#: Thresholds the shipped experts must clear: a convincing expert, not just "trained" (the
+#: paper's expert returns for Walker2d and Ant, the MuJoCo tier's targets; docs/experts.md).
+TARGET = {"HalfCheetah-v5": 4500.0, "Reacher-v5": -5.0, "Hopper-v5": 3000.0, "Walker2d-v5": 5000.0,
+          "Ant-v5": 4000.0, "alice_il/AntNoContact-v5": 4000.0}
 #: Shipped experts known to miss their target (docs/experts.md); strict, so a better one fails it
 SHORT_OF_TARGET = {
-    "alice_il/AntNoContact-v5": "card mean 2,999.5 ± 314.2 (median 3,046): 0.5 below 3,000",
+    "Walker2d-v5": "CrossQ at 600k steps: card mean 4,418.5 ± 14.8, no falls; a plateau ≈ 4.4-4.5k below 5,000",
+    "alice_il/AntNoContact-v5": "TD3: card mean 2,999.5 ± 314.2 (median 3,046), below 4,000",
 }
+#: Envs whose episodes end early when the robot falls, and the experts known to fall too often
+WALKERS = ("Hopper-v5", "Walker2d-v5", "Ant-v5", "alice_il/AntNoContact-v5")
+FALLS_OFTEN = {"alice_il/AntNoContact-v5": "TD3: mean episode length 979.7 of 1,000 (about 3 falls in 50)"}
 
 
 def test_halfcheetah_expert_is_shipped() -> None:
@@ -32,6 +37,18 @@ def test_halfcheetah_expert_is_shipped() -> None:
 def test_shipped_mujoco_expert_clears_its_target(env_id: str) -> None:
     card = load_expert(None, env_id).card
     assert card["return_mean"] >= TARGET[env_id], card["return_mean"]
+
+
+@pytest.mark.parametrize("env_id", [
+    pytest.param(e, marks=pytest.mark.xfail(strict=True, reason=FALLS_OFTEN[e])) if e in FALLS_OFTEN else e
+    for e in SHIPPED if e in WALKERS
+])
+def test_shipped_walker_expert_falls_at_most_once_in_50(env_id: str) -> None:
+    """A fall = an episode of the card's 50 ending before the time limit (older cards have no
+    ``falls`` field: every episode ran to the limit when the mean length is the limit)."""
+    ev = load_expert(None, env_id).card["eval"]
+    falls = ev["falls"] if ev.get("falls") is not None else (0 if ev["length_mean"] >= 1000 else 50)
+    assert ev["episodes"] == 50 and falls <= 1, falls
 
 
 @pytest.mark.parametrize("env_id", SHIPPED)
