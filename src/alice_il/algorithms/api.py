@@ -288,9 +288,22 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+def _default_needs(spec: Spec) -> tuple[frozenset[str], str]:
+    """What ``spec`` needs at its default params, and a note when params can change that."""
+    if spec.needs_for is None:
+        return spec.needs, ""
+    cls = next(iter(spec.variants.values())) if spec.variants else spec.config
+    try:
+        return spec.needs_of(cls()), " at the defaults; some params change it"
+    except TypeError:  # a config without defaults for every field
+        return spec.needs, ""
+
+
 def describe(spec: Spec) -> str:
     """A spec as text: name, needs, docstring and every param with its default and doc."""
-    lines = [f"{spec.name}  (needs: {', '.join(sorted(spec.needs)) or 'nothing'})", f"    {spec.doc.splitlines()[0] if spec.doc else ''}"]
+    needs, note = _default_needs(spec)
+    lines = [f"{spec.name}  (needs: {', '.join(sorted(needs)) or 'nothing'}{note})",
+             f"    {spec.doc.splitlines()[0] if spec.doc else ''}"]
     for variant, cls in (spec.variants or {"": spec.config}).items():
         docs = field_docs(cls)
         if variant:

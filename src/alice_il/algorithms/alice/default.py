@@ -106,7 +106,7 @@ def needs(cfg: Any) -> frozenset[str]:
            val_fraction=0.2)
 def train(task: TrainInputs, cfg: AliceConfig) -> TrainResult:
     """ALICE (recommended default): ALICE-Cov iterative, α ∈ {0, 0.5, 1} by validation, or the forward
-    policy where its criterion is lower; BC where uncovered; the choice refitted on all demonstrations."""
+    policy where its roll-outs are better covered; BC where uncovered; the choice refitted on all demonstrations."""
     res = train_alice_cov_iterative(task.demos, task.env_id, task.space, cfg, task.seeds, env_kwargs=task.env_kwargs,
                                     progress=task.progress)
     if cfg.forward_candidate:
