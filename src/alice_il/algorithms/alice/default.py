@@ -119,7 +119,7 @@ def train(task: TrainInputs, cfg: AliceConfig) -> TrainResult:
 def forward_config(cfg: AliceConfig, val_fraction: float | None = None) -> ForwardConfig:
     """The forward candidate's settings: ALICE-Cov forward's defaults with this run's ratio settings
     (α = 1) and learner; ``val_fraction`` overrides the learner's split (0: the refit on everything)."""
-    shared = {f.name: getattr(cfg, f.name) for f in fields(CovConfig)} | {"alpha": 1.0}
+    shared: dict[str, Any] = {f.name: getattr(cfg, f.name) for f in fields(CovConfig)} | {"alpha": 1.0}
     bc = cfg.bc if val_fraction is None else replace(cfg.bc, val_fraction=val_fraction)
     names = {f.name for f in fields(ForwardConfig)} - set(shared) - {"bc"}
     for k in cfg.forward_options:
