@@ -1,5 +1,7 @@
 import os
 
+import alice_il  # noqa: F401  (before NumPy: it pins NumPy's BLAS kernel; alice_il/blas.py)
+
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 

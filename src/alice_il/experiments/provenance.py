@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from alice_il import __version__
+from alice_il.blas import check_blas_core
 from alice_il.types import Trajectory
 
 PACKAGE = Path(__file__).resolve().parents[1]
@@ -166,7 +167,15 @@ def platform_info() -> dict[str, Any]:
     except OSError:
         pass
     return {"cpu": cpu, "machine": platform.machine(), "python": platform.python_version(),
-            "torch": torch.__version__, "numpy": np.__version__, "torch_threads": torch.get_num_threads()}
+            "torch": torch.__version__, "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
+            "blas_core": check_blas_core(), "mujoco": _version("mujoco"), "gymnasium": _version("gymnasium")}
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def module_digest(name: str) -> str | None:

@@ -45,7 +45,8 @@ def connect(address: str | None, workers: int) -> bool:
         ray.init(address=addr, runtime_env={"env_vars": THREAD_VARS}, log_to_driver=False)
         return True
     env = dict(THREAD_VARS)
-    for var in ("ALICE_IL_DATA", "ALICE_IL_TRUST_PICKLE", "PYTHONPATH"):  # a local cluster shares this machine's files
+    # a local cluster shares this machine's files and CPU (OPENBLAS_CORETYPE: alice_il/blas.py)
+    for var in ("ALICE_IL_DATA", "ALICE_IL_TRUST_PICKLE", "PYTHONPATH", "OPENBLAS_CORETYPE"):
         if os.environ.get(var):
             env[var] = os.environ[var]
     ray.init(num_cpus=max(1, workers), include_dashboard=False, _node_ip_address="127.0.0.1",
