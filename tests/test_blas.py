@@ -3,7 +3,6 @@ whether the CPU has AVX-512."""
 
 import json
 import os
-import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -13,9 +12,7 @@ import pytest
 
 from alice_il import blas
 
-X86_AVX2 = (platform.system() == "Linux" and platform.machine() in ("x86_64", "AMD64")
-            and {"avx2", "fma"} <= blas._cpu_flags())
-needs_x86 = pytest.mark.skipif(not X86_AVX2, reason="the pin applies to Linux x86-64 CPUs with AVX2 and FMA")
+needs_x86 = pytest.mark.skipif(not blas.applies(), reason="the pin applies to Linux x86-64 CPUs with AVX2 and FMA")
 
 
 def _python(code: str, **env: str) -> str:

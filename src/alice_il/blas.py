@@ -37,12 +37,16 @@ def _cpu_flags() -> set[str]:
     return set()
 
 
+def applies() -> bool:
+    """Whether the pin is meant for this machine: Linux x86-64 with AVX2 and FMA."""
+    return (platform.system() == "Linux" and platform.machine() in ("x86_64", "AMD64")
+            and {"avx2", "fma"} <= _cpu_flags())
+
+
 def pin_blas_kernel() -> None:
     """Set ``OPENBLAS_CORETYPE=Haswell`` where it applies (module docstring); no-op elsewhere."""
     global _due
-    if ENV in os.environ or platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
-        return
-    if not {"avx2", "fma"} <= _cpu_flags():
+    if ENV in os.environ or not applies():
         return
     _due = True
     if "numpy" not in sys.modules:  # else too late: OpenBLAS has chosen (check_blas_core warns)
@@ -57,10 +61,13 @@ def blas_core() -> str | None:
 
     libs = Path(np.__file__).parent.parent / "numpy.libs"
     for path in sorted(libs.glob("libscipy_openblas*.so*")) if libs.is_dir() else []:
+        try:
+            lib = ctypes.CDLL(str(path))
+        except OSError:
+            continue
         for name in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename"):
-            try:
-                fn = getattr(ctypes.CDLL(str(path)), name)
-            except (OSError, AttributeError):
+            fn = getattr(lib, name, None)
+            if fn is None:
                 continue
             fn.restype = ctypes.c_char_p
             core = fn()
