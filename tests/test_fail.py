@@ -14,10 +14,12 @@ from alice_il.algorithms.alice.fail_loss import (
     embed,
     expert_embeddings,
     kernel_next,
+    onpolicy_mmd2,
+    onpolicy_mmd2_bootstrap,
     per_state_payoff,
     pooled_payoff,
 )
-from alice_il.algorithms.alice.fail_rows import fit_fail, pad, sample_actions
+from alice_il.algorithms.alice.fail_rows import choose_iterate, fit_fail, pad, sample_actions
 from alice_il.algorithms.alice.mmd import (
     make_feature_map,
     median_heuristic,
@@ -246,6 +248,37 @@ def test_fail_learning_rate_default_depends_on_the_action_space():
     assert FAILConfig(lr=3e-3).learning_rate(continuous) == 3e-3
     with pytest.raises(ValueError, match="lr"):
         FAILConfig(lr=0.0).check()
+
+
+def test_bootstrap_of_the_onpolicy_mmd2_resamples_whole_episodes(demos):
+    """One episode: every resample is that episode, so each equals the point estimate; several:
+    the resamples spread around it (they differ, and the point estimate lies inside their range)."""
+    z = np.concatenate([tr.states[1:] for tr in demos]).astype(np.float32)
+    t = np.concatenate([np.arange(len(tr)) for tr in demos])
+    fmap = make_feature_map([z], [0], n_features=64)
+    horizon = max(len(tr) for tr in demos)
+    _, _, joint_e = expert_embeddings(fmap, [z[t < 60]], [t[t < 60]], horizon, 4)
+    rng = np.random.default_rng(0)
+    one = onpolicy_mmd2_bootstrap(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state", rng, 20)
+    np.testing.assert_allclose(one, onpolicy_mmd2(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state"), rtol=1e-5)
+    boot = onpolicy_mmd2_bootstrap(fmap, 0, demos, joint_e[0], horizon, 4, "state", rng, 200)
+    point = onpolicy_mmd2(fmap, 0, demos, joint_e[0], horizon, 4, "state")
+    assert boot.shape == (200,) and boot.std() > 0 and boot.min() <= point <= boot.max()
+
+
+def test_guarded_selection_keeps_the_start_unless_the_evidence_is_clear():
+    """mmd takes the lowest MMD²; mmd-guarded only among the start and the iterates that beat the
+    start in at least ``level`` of the resamples; continuous actions default to the guarded rule."""
+    onp, p_below = [0.5, 0.3, 0.4, float("nan")], [0.0, 0.6, 0.95, 1.0]
+    assert choose_iterate(onp, p_below, "mmd", 0.9) == 1
+    assert choose_iterate(onp, p_below, "mmd-guarded", 0.9) == 2
+    assert choose_iterate(onp, p_below, "mmd-guarded", 0.99) == 0
+    assert choose_iterate(onp, p_below, "last", 0.9) == 3
+    discrete, continuous = space_of(make(CARTPOLE)), space_of(make("Pendulum-v1"))
+    assert FAILConfig().selection_rule(discrete) == "mmd" and FAILConfig().selection_rule(continuous) == "mmd-guarded"
+    assert FAILConfig(selection="last").selection_rule(continuous) == "last"
+    with pytest.raises(ValueError, match="guard_level"):
+        FAILConfig(guard_level=1.5).check()
 
 
 def test_continuous_score_function_gradient_is_finite_and_nonzero():

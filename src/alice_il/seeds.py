@@ -41,6 +41,7 @@ STREAMS: dict[str, int] = {
     "fail-minibatch": 41,  # FAIL minibatches and sampled actions
     "fail-features": 42,  # the adversary's random Fourier features
     "fail-rollin": 43,  # FAIL forward roll-ins
+    "fail-bootstrap": 44,  # resamples of an iterate's roll-out episodes (guarded selection)
     "diagnose": 50,  # diagnose's roll-outs
     "plugin": 90,  # free for plug-in algorithms: rng(seed, "plugin", any ints)
     "dart-rollout": 91,  # DART's noisy demonstrations

@@ -72,7 +72,7 @@ VARIANTS = ("iterative", "forward")
 OBJECTIVES = ("mmd", "mmd2")
 ADVERSARIES = ("state", "state-action")
 KERNEL_INPUTS = ("state", "obs")
-FAIL_SELECTIONS = ("mmd", "last")
+FAIL_SELECTIONS = ("mmd", "mmd-guarded", "last")
 
 
 @dataclass(frozen=True)
@@ -125,8 +125,13 @@ class FAILConfig:
     redraw the K actions from the current policy (iterative) or end the fit (forward). 0 = off."""
     bc_weight: float = 0.0
     """Weight of an added BC term on the demonstrations (0 = the paper's loss alone)."""
-    selection: str = "mmd"
-    """Iterative: which iterate to return — mmd (lowest on-policy MMD² to the demos) | last."""
+    selection: str | None = None
+    """Iterative: which iterate to return — mmd (lowest on-policy MMD² to the demos) | mmd-guarded
+    (the same among the start and the iterates whose MMD² is below the start's in at least
+    ``guard_level`` of 1,000 resamples of their roll-out episodes: keep the start unless the
+    evidence is clear) | last. None: mmd for discrete actions, mmd-guarded for continuous ones."""
+    guard_level: float = 0.9
+    """mmd-guarded: the share of bootstrap resamples in which an iterate must beat the start."""
     bc: BCConfig = field(default_factory=BCConfig)
     """The learner class and the BC start's optimisation settings (set by the caller)."""
 
@@ -135,8 +140,10 @@ class FAILConfig:
 
         for name, value, allowed in (("variant", self.variant, VARIANTS), ("objective", self.objective, OBJECTIVES),
                                      ("features", self.features, FEATURES), ("kernel_input", self.kernel_input, KERNEL_INPUTS),
-                                     ("selection", self.selection, FAIL_SELECTIONS), ("adversary", self.adversary, ADVERSARIES)):
+                                     ("adversary", self.adversary, ADVERSARIES)):
             check_choice(name, value, allowed)
+        if self.selection is not None:
+            check_choice("selection", self.selection, FAIL_SELECTIONS)
         if self.adversary == "state-action" and self.variant != "iterative":
             raise ValueError("adversary='state-action' needs a stationary policy (the learner's next action comes from "
                              "the same π): use variant='iterative', or adversary='state' with variant='forward'")
@@ -153,6 +160,7 @@ class FAILConfig:
         if self.lr is not None:
             check_range("lr", self.lr, 0, None, lo_open=True)
         check_range("ratio_clip", self.ratio_clip, 0, 1, lo_open=True, hi_open=True)
+        check_range("guard_level", self.guard_level, 0, 1)
         for key, x in (("bc_weight", self.bc_weight), ("bandwidth", self.bandwidth), ("target_kl", self.target_kl)):
             check_range(key, x, 0, None)
 
@@ -161,6 +169,12 @@ class FAILConfig:
         if self.lr is not None:
             return self.lr
         return 1e-3 if space.discrete else 1e-4
+
+    def selection_rule(self, space: Space) -> str:
+        """The iterate selection for actions in ``space`` (``selection``'s None rule)."""
+        if self.selection is not None:
+            return self.selection
+        return "mmd" if space.discrete else "mmd-guarded"
 
 
 def train_alice_fail(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FAILConfig,

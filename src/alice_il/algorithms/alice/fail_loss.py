@@ -419,3 +419,22 @@ def onpolicy_mmd2(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], joint_e
     mu, cnt = _group_means(phi, bucket(t, horizon, n_buckets), n_buckets)
     joint = mu * (cnt / cnt.sum()).unsqueeze(-1)
     return float(((joint - joint_e) ** 2).sum())
+
+
+def onpolicy_mmd2_bootstrap(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], joint_e: torch.Tensor,
+                            horizon: int, n_buckets: int, kernel_input: str, rng: np.random.Generator,
+                            n_boot: int) -> np.ndarray:
+    """``onpolicy_mmd2`` recomputed on ``n_boot`` resamples (with replacement) of the roll-out
+    episodes: the sampling spread of a policy's on-policy MMD² (n_boot,). The joint embedding of a
+    resample is its episodes' bucket sums over its number of transitions, as in the point estimate."""
+    z, t = next_inputs(trajs, kernel_input)
+    phi = fmap(torch.from_numpy(z).expand(len(fmap.mean), -1, -1))[s]
+    n_ep, dim = len(trajs), phi.shape[-1]
+    episode = np.repeat(np.arange(n_ep), [len(tr) for tr in trajs])
+    cell = torch.from_numpy(episode * n_buckets + bucket(t, horizon, n_buckets))
+    sums = torch.zeros(n_ep * n_buckets, dim, dtype=phi.dtype).index_add_(0, cell, phi).view(n_ep, n_buckets, dim)
+    lengths = torch.tensor([float(len(tr)) for tr in trajs], dtype=phi.dtype)
+    draws = torch.from_numpy(rng.integers(0, n_ep, size=(n_boot, n_ep)))
+    times = torch.zeros(n_boot, n_ep, dtype=phi.dtype).scatter_add_(1, draws, torch.ones(n_boot, n_ep, dtype=phi.dtype))
+    joint = torch.einsum("be,egd->bgd", times, sums) / (times @ lengths)[:, None, None]
+    return ((joint - joint_e) ** 2).sum((1, 2)).numpy().astype(np.float64)

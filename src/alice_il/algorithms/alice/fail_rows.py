@@ -41,6 +41,7 @@ from alice_il.algorithms.alice.fail_loss import (
     kernel_next,
     next_inputs,
     onpolicy_mmd2,
+    onpolicy_mmd2_bootstrap,
     over_all_rows,
 )
 from alice_il.algorithms.alice.mmd import FeatureMap, make_feature_map
@@ -70,6 +71,9 @@ if TYPE_CHECKING:
 #: Said when an env without a simulator state is refused.
 NO_STATE_HINT = "bc, bc-h, dagger and alice-cov with --param ratio_on=obs run on any env"
 
+#: Resamples of an iterate's roll-out episodes behind the guarded selection's test.
+BOOTSTRAP = 1000
+
 
 @dataclass
 class FAILResult:
@@ -93,6 +97,7 @@ class Member:
     data: dict[str, list[np.ndarray]] = field(default_factory=lambda: defaultdict(list))
     """Aggregated data D, by name (one block per iteration)."""
     onp: list[float] = field(default_factory=list)  # per iterate: on-policy MMD² of its roll-outs
+    boot: list[np.ndarray] = field(default_factory=list)  # per iterate: that MMD² on resampled episodes
     returns: list[float] = field(default_factory=list)  # per iterate: mean roll-out return
     div: list[float] = field(default_factory=list)  # per refit: the divergence estimate it reached
     env_steps: int = 0
@@ -439,6 +444,8 @@ def score_iterate(mem: Member, i: int, policy: LearnerPolicy, env_id: str, env_k
     mem.env_steps += sum(len(tr) for tr in trajs)
     mem.returns.append(float(np.mean([tr.ret for tr in trajs])))
     mem.onp.append(onpolicy_mmd2(fmap, mem.index, trajs, joint_e[mem.index], horizon, cfg.time_buckets, cfg.kernel_input))
+    mem.boot.append(onpolicy_mmd2_bootstrap(fmap, mem.index, trajs, joint_e[mem.index], horizon, cfg.time_buckets,
+                                            cfg.kernel_input, streams.rng(mem.seed, "fail-bootstrap", i), BOOTSTRAP))
     row = {"iteration": i, "seed": mem.seed, "mmd2/onpolicy": mem.onp[-1], "charts/rollout_return": mem.returns[-1],
            "time_s": time.perf_counter() - t0}
     return trajs, row
@@ -446,15 +453,18 @@ def score_iterate(mem: Member, i: int, policy: LearnerPolicy, env_id: str, env_k
 
 def select(algo: str, cfg: FAILConfig, iterates: list[list[LearnerPolicy]], members: Sequence[Member],
            fmap: FeatureMap, extra: Sequence[dict[str, Any]]) -> tuple[list[LearnerPolicy], list[dict[str, Any]]]:
-    """Per member, the iterate chosen by the selection rule (lowest on-policy MMD² or the last),
-    with the logged evidence of every iterate."""
+    """Per member, the iterate chosen by the selection rule (``FAILConfig.selection``), with the
+    logged evidence of every iterate (``iterate_p_below_start``: the share of bootstrap resamples
+    whose MMD² is below the start's, the guarded rule's test)."""
+    rule = cfg.selection_rule(members[0].start.space)
     out, infos = [], []
     for mem, ext in zip(members, extra):
-        c = select_iterate(mem.onp, "lowest" if cfg.selection == "mmd" else "last")
+        p_below = [float(np.mean(b < mem.boot[0])) for b in mem.boot]
+        c = choose_iterate(mem.onp, p_below, rule, cfg.guard_level)
         info = {
-            "expert_queries": 0, "variant": "iterative", "selection": cfg.selection, "selected_iterate": c,
+            "expert_queries": 0, "variant": "iterative", "selection": rule, "selected_iterate": c,
             "mmd2": float(mem.onp[c]), "iterate_mmd2": [float(x) for x in mem.onp],
-            "iterate_returns": [float(x) for x in mem.returns],
+            "iterate_p_below_start": p_below, "iterate_returns": [float(x) for x in mem.returns],
             "loss": float(mem.div[-1]) if cfg.iterations else None,
             "iterate_loss": [float(x) for x in mem.div], "env_steps": int(mem.env_steps),
             "sim_steps": mem.sim.steps, "bandwidth": float(fmap.bandwidth[mem.index]), **ext,
@@ -464,6 +474,16 @@ def select(algo: str, cfg: FAILConfig, iterates: list[list[LearnerPolicy]], memb
         out.append(p)
         infos.append(info)
     return out, infos
+
+
+def choose_iterate(onp: Sequence[float], p_below: Sequence[float], rule: str, level: float) -> int:
+    """``mmd``: the lowest on-policy MMD²; ``mmd-guarded``: the lowest among the start (iterate 0) and
+    the iterates whose MMD² is below the start's in at least ``level`` of the bootstrap resamples;
+    ``last``: the last iterate."""
+    if rule == "last":
+        return select_iterate(onp, "last")
+    allowed = [i == 0 or rule == "mmd" or p >= level for i, p in enumerate(p_below)]
+    return select_iterate([x if ok else np.nan for x, ok in zip(onp, allowed)], "lowest")
 
 
 def per_member(run: Callable[[int], FAILResult], n: int, start: list[LearnerPolicy]) -> FAILResult:
