@@ -271,7 +271,7 @@ def test_guarded_selection_keeps_the_start_unless_the_evidence_is_clear():
     start in at least ``level`` of the resamples; continuous actions default to the guarded rule."""
     onp, p_below = [0.5, 0.3, 0.4, float("nan")], [0.0, 0.6, 0.95, 1.0]
     assert choose_iterate(onp, p_below, "mmd", 0.9) == 1
-    assert choose_iterate(onp, p_below, "mmd-guarded", 0.9) == 2
+    assert choose_iterate(onp, p_below, "mmd-guarded", 0.95) == 2
     assert choose_iterate(onp, p_below, "mmd-guarded", 0.99) == 0
     assert choose_iterate(onp, p_below, "last", 0.9) == 3
     discrete, continuous = space_of(make(CARTPOLE)), space_of(make("Pendulum-v1"))

@@ -130,7 +130,7 @@ class FAILConfig:
     (the same among the start and the iterates whose MMD² is below the start's in at least
     ``guard_level`` of 1,000 resamples of their roll-out episodes: keep the start unless the
     evidence is clear) | last. None: mmd for discrete actions, mmd-guarded for continuous ones."""
-    guard_level: float = 0.9
+    guard_level: float = 0.95
     """mmd-guarded: the share of bootstrap resamples in which an iterate must beat the start."""
     bc: BCConfig = field(default_factory=BCConfig)
     """The learner class and the BC start's optimisation settings (set by the caller)."""
