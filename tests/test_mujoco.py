@@ -19,11 +19,10 @@ TARGET = {"HalfCheetah-v5": 4500.0, "Reacher-v5": -5.0, "Hopper-v5": 3000.0, "Wa
 #: Shipped experts known to miss their target (docs/experts.md); strict, so a better one fails it
 SHORT_OF_TARGET = {
     "Walker2d-v5": "CrossQ at 600k steps: card mean 4,418.5 ± 14.8, no falls; a plateau ≈ 4.4-4.5k below 5,000",
-    "alice_il/AntNoContact-v5": "TD3: card mean 2,999.5 ± 314.2 (median 3,046), below 4,000",
 }
 #: Envs whose episodes end early when the robot falls, and the experts known to fall too often
 WALKERS = ("Hopper-v5", "Walker2d-v5", "Ant-v5", "alice_il/AntNoContact-v5")
-FALLS_OFTEN = {"alice_il/AntNoContact-v5": "TD3: mean episode length 979.7 of 1,000 (about 3 falls in 50)"}
+FALLS_OFTEN: dict[str, str] = {}
 
 
 def test_halfcheetah_expert_is_shipped() -> None:

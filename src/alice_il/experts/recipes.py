@@ -180,11 +180,17 @@ RECIPES: dict[str, dict[str, Any]] = {
     # checkpoints swing between 1,400 and 2,500; a paused run of this recipe resumes from
     # data/experts/Ant-v5-<hash>/checkpoint (docs/experts.md)
     "Ant-v5": _td3_mujoco("Ant-v3", 1_000_000, ""),
-    # RL-Zoo trains for 1e6 steps; the 3e5 checkpoint already clears the 3,500 target
-    "Walker2d-v5": _td3_mujoco("Walker2d-v3", 300_000, ", n_timesteps 1e6 -> 3e5"),
-    # Ant-v5 without the contact forces in the observation (alice_il.envs.mujoco): RL-Zoo's 1e6 steps
-    "alice_il/AntNoContact-v5": _td3_mujoco("Ant-v3", 1_000_000, ""),
+    # The shipped Walker2d expert (since 2026-12-19): SBX CrossQ, CANDIDATES' 1e6-step run stopped at
+    # its 6e5 checkpoint (three legs; the TD3 recipe it replaced fell in 8 of 50 episodes)
+    "Walker2d-v5": _crossq_mujoco("Walker2d-v4", 600_000, [256, 256], ", n_timesteps 1e6 -> 6e5"),
+    # Ant-v5 without the contact forces in the observation (alice_il.envs.mujoco). The shipped expert
+    # (since 2026-12-20): SBX CrossQ, CANDIDATES' 1e6-step run stopped at its 2.5e5 checkpoint (one leg);
+    # the TD3 recipe it replaced (1e6 steps, 2,999.5, ~3 falls in 50) is TD3_ANT_NO_CONTACT
+    "alice_il/AntNoContact-v5": _crossq_mujoco("Ant-v4", 250_000, [256, 256], ", n_timesteps 1e6 -> 2.5e5"),
 }
+
+#: The replaced AntNoContact recipe (TD3, RL-Zoo's Ant-v3 setting; shipped 2026-12-15 to 2026-12-20).
+TD3_ANT_NO_CONTACT = _td3_mujoco("Ant-v3", 1_000_000, "")
 
 
 def _check_keys(d: dict[str, Any], valid: tuple[str, ...], what: str) -> None:
