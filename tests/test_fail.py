@@ -259,10 +259,11 @@ def test_bootstrap_of_the_onpolicy_mmd2_resamples_whole_episodes(demos):
     horizon = max(len(tr) for tr in demos)
     _, _, joint_e = expert_embeddings(fmap, [z[t < 60]], [t[t < 60]], horizon, 4)
     rng = np.random.default_rng(0)
-    one = onpolicy_mmd2_bootstrap(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state", rng, 20)
-    np.testing.assert_allclose(one, onpolicy_mmd2(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state"), rtol=1e-5)
-    boot = onpolicy_mmd2_bootstrap(fmap, 0, demos, joint_e[0], horizon, 4, "state", rng, 200)
-    point = onpolicy_mmd2(fmap, 0, demos, joint_e[0], horizon, 4, "state")
+    point1, one = onpolicy_mmd2_bootstrap(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state", rng, 20)
+    assert point1 == onpolicy_mmd2(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state")
+    np.testing.assert_allclose(one, point1, rtol=1e-5)
+    point, boot = onpolicy_mmd2_bootstrap(fmap, 0, demos, joint_e[0], horizon, 4, "state", rng, 200)
+    assert point == onpolicy_mmd2(fmap, 0, demos, joint_e[0], horizon, 4, "state")
     assert boot.shape == (200,) and boot.std() > 0 and boot.min() <= point <= boot.max()
 
 

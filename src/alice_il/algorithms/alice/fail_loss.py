@@ -414,27 +414,37 @@ def onpolicy_mmd2(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], joint_e
     """Joint (time bucket, state) MMD² between a policy's own roll-out transitions and the demos:
     Σ_b ‖p_L(b) μ_L,b − p_E(b) μ_E,b‖² with p(b) the share of each sample's states in bucket b (a
     roll-out that fails early is far from demonstrations that do not). No reward, no expert."""
-    z, t = next_inputs(trajs, kernel_input)
-    phi = fmap(torch.from_numpy(z).expand(len(fmap.mean), -1, -1))[s]
-    mu, cnt = _group_means(phi, bucket(t, horizon, n_buckets), n_buckets)
-    joint = mu * (cnt / cnt.sum()).unsqueeze(-1)
-    return float(((joint - joint_e) ** 2).sum())
+    phi, g = _rollout_features(fmap, s, trajs, horizon, n_buckets, kernel_input)
+    return _joint_mmd2(phi, g, joint_e, n_buckets)
 
 
 def onpolicy_mmd2_bootstrap(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], joint_e: torch.Tensor,
                             horizon: int, n_buckets: int, kernel_input: str, rng: np.random.Generator,
-                            n_boot: int) -> np.ndarray:
-    """``onpolicy_mmd2`` recomputed on ``n_boot`` resamples (with replacement) of the roll-out
-    episodes: the sampling spread of a policy's on-policy MMD² (n_boot,). The joint embedding of a
-    resample is its episodes' bucket sums over its number of transitions, as in the point estimate."""
-    z, t = next_inputs(trajs, kernel_input)
-    phi = fmap(torch.from_numpy(z).expand(len(fmap.mean), -1, -1))[s]
+                            n_boot: int) -> tuple[float, np.ndarray]:
+    """``onpolicy_mmd2`` and the same MMD² on ``n_boot`` resamples (with replacement) of the roll-out
+    episodes — its sampling spread (n_boot,) — from one pass of the feature map. The joint embedding
+    of a resample is its episodes' bucket sums over its number of transitions, as in the point estimate."""
+    phi, g = _rollout_features(fmap, s, trajs, horizon, n_buckets, kernel_input)
     n_ep, dim = len(trajs), phi.shape[-1]
     episode = np.repeat(np.arange(n_ep), [len(tr) for tr in trajs])
-    cell = torch.from_numpy(episode * n_buckets + bucket(t, horizon, n_buckets))
+    cell = torch.from_numpy(episode * n_buckets + g)
     sums = torch.zeros(n_ep * n_buckets, dim, dtype=phi.dtype).index_add_(0, cell, phi).view(n_ep, n_buckets, dim)
     lengths = torch.tensor([float(len(tr)) for tr in trajs], dtype=phi.dtype)
     draws = torch.from_numpy(rng.integers(0, n_ep, size=(n_boot, n_ep)))
     times = torch.zeros(n_boot, n_ep, dtype=phi.dtype).scatter_add_(1, draws, torch.ones(n_boot, n_ep, dtype=phi.dtype))
     joint = torch.einsum("be,egd->bgd", times, sums) / (times @ lengths)[:, None, None]
-    return ((joint - joint_e) ** 2).sum((1, 2)).numpy().astype(np.float64)
+    boot = ((joint - joint_e) ** 2).sum((1, 2)).numpy().astype(np.float64)
+    return _joint_mmd2(phi, g, joint_e, n_buckets), boot
+
+
+def _rollout_features(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], horizon: int, n_buckets: int,
+                      kernel_input: str) -> tuple[torch.Tensor, np.ndarray]:
+    """Member ``s``'s features of the roll-outs' next states (n, D) and each transition's time bucket (n,)."""
+    z, t = next_inputs(trajs, kernel_input)
+    return fmap(torch.from_numpy(z).expand(len(fmap.mean), -1, -1))[s], bucket(t, horizon, n_buckets)
+
+
+def _joint_mmd2(phi: torch.Tensor, g: np.ndarray, joint_e: torch.Tensor, n_buckets: int) -> float:
+    mu, cnt = _group_means(phi, g, n_buckets)
+    joint = mu * (cnt / cnt.sum()).unsqueeze(-1)
+    return float(((joint - joint_e) ** 2).sum())

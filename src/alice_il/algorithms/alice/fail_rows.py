@@ -40,7 +40,6 @@ from alice_il.algorithms.alice.fail_loss import (
     embed,
     kernel_next,
     next_inputs,
-    onpolicy_mmd2,
     onpolicy_mmd2_bootstrap,
     over_all_rows,
 )
@@ -443,9 +442,10 @@ def score_iterate(mem: Member, i: int, policy: LearnerPolicy, env_id: str, env_k
                     env_kwargs=env_kwargs, record_states=True)
     mem.env_steps += sum(len(tr) for tr in trajs)
     mem.returns.append(float(np.mean([tr.ret for tr in trajs])))
-    mem.onp.append(onpolicy_mmd2(fmap, mem.index, trajs, joint_e[mem.index], horizon, cfg.time_buckets, cfg.kernel_input))
-    mem.boot.append(onpolicy_mmd2_bootstrap(fmap, mem.index, trajs, joint_e[mem.index], horizon, cfg.time_buckets,
-                                            cfg.kernel_input, streams.rng(mem.seed, "fail-bootstrap", i), BOOTSTRAP))
+    onp, boot = onpolicy_mmd2_bootstrap(fmap, mem.index, trajs, joint_e[mem.index], horizon, cfg.time_buckets,
+                                        cfg.kernel_input, streams.rng(mem.seed, "fail-bootstrap", i), BOOTSTRAP)
+    mem.onp.append(onp)
+    mem.boot.append(boot)
     row = {"iteration": i, "seed": mem.seed, "mmd2/onpolicy": mem.onp[-1], "charts/rollout_return": mem.returns[-1],
            "time_s": time.perf_counter() - t0}
     return trajs, row
