@@ -354,6 +354,9 @@ CASES: list[tuple[str, list[str], str, object]] = [
      r"float actions, but the env's actions are discrete", None),
     ("diag-hide", ["diagnose", "--env", "CartPole-v1", "--demos", "{good.npz}", "--hide", "9", "--json"], r"hide indices \[9\]", None),
     ("diag-steps", ["diagnose", "--env", "CartPole-v1", "--demos", "{good.npz}", "--steps", "0", "--json"], r"--steps", None),
+    ("diag-start-scale", ["diagnose", "--env", "CartPole-v1", "--demo-start-scale", "-1", "--json"], r"--demo-start-scale", None),
+    ("diag-noise-with-demos", ["diagnose", "--env", "CartPole-v1", "--demos", "{good.npz}", "--noise", "0.1", "--json"],
+     r"--noise and --demo-start-scale shape generated demonstrations", None),
     ("expert-info-zip", ["expert", "info", "CartPole-v1", "--expert", "{clean.zip}"], r"--trust-pickle", None),
     ("expert-train-seed", ["expert", "train", "CartPole-v1", "--seed", "-1"], r"--seed", None),
 ]

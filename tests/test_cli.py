@@ -169,6 +169,16 @@ def test_diagnose_uses_the_presets_own_expert(capsys):
     assert d["regime"] in ("easy", "goldilocks", "hard")
 
 
+def test_diagnose_generates_demos_from_its_flags(capsys):
+    """Without --demos or --preset, diagnose generates them with the demonstrator its flags describe:
+    every demonstration from the mean reset state leaves the learner's states uncovered."""
+    args = ["diagnose", "--env", "CartPole-v1", "--n", "4", "--steps", "50", "--seeds", "1", "--episodes", "2",
+            "--demo-start-scale", "0", "--json"]
+    assert cli.main(args) == 0
+    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert d["n_demo_states"] > 0 and d["coverage"] < 0.5
+
+
 def test_help_shows_each_default_once(capsys):
     """--help names the defaults, and never twice ("(default: X) (default: None)")."""
     from alice_il.cli import main

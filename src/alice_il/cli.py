@@ -177,9 +177,15 @@ def _parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("diagnose", help="which regime (easy / goldilocks / hard) is a task in, and which algorithm fits")
     g.add_argument("--env", default=None, help="Gymnasium env id (or from --preset / the demonstration file)")
-    g.add_argument("--demos", default=None, help="demonstration file (alice-il-demos); or use --preset to generate them")
+    g.add_argument("--demos", default=None, help="demonstration file (alice-il-demos); without it they are generated "
+                   "from the expert with the preset's (or these flags') demonstrator")
     g.add_argument("--preset", default=None, help="a difficulty preset: its knobs, demonstrator and shipped expert")
-    g.add_argument("--n", type=int, default=25, help="demonstrations to generate with --preset")
+    g.add_argument("--n", type=int, default=25, help="demonstrations to generate (no --demos)")
+    g.add_argument("--noise", type=float, default=None,
+                   help="demonstrator noise when generating: ε (discrete) or Gaussian σ (continuous); default 0")
+    g.add_argument("--demo-start-scale", type=float, default=None,
+                   help="scale of the demonstrations' reset noise when generating (0 = every one from the mean reset "
+                   "state); default 1")
     g.add_argument("--expert", default=None, help="labelling oracle for the on-policy mismatch (default: shipped)")
     g.add_argument("--hide", type=_ints, default=None, help="observation indices hidden from the learner")
     g.add_argument("--hidden", type=_ints, default=None, help="learner MLP hidden sizes")
@@ -471,9 +477,15 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
     for flag, value, lo, hi in (("--n", a.n, 4, MAX_DEMOS), ("--steps", a.steps, 1, LIMITS["steps"]),
                                 ("--seeds", a.seeds, 1, 100), ("--episodes", a.episodes, 1, LIMITS["eval_episodes"])):
         check_range(flag, value, lo, hi, integer=True)
-    knobs = apply_preset(check_preset_key({k: v for k, v in {"preset": a.preset, "env": a.env, "hide": a.hide,
-                                                             "hidden": a.hidden, "history": a.history}.items()
-                                           if v is not None}, "diagnose"))
+    for flag, value, fix in (("--noise", a.noise, "ε (discrete) or σ in half-ranges (continuous)"),
+                             ("--demo-start-scale", a.demo_start_scale, "1 = the env's own initial states")):
+        if value is not None:
+            check_range(flag, value, 0, 1, fix=fix)
+    if a.demos and (a.noise is not None or a.demo_start_scale is not None):
+        raise ConfigError("--noise and --demo-start-scale shape generated demonstrations; drop them with --demos FILE")
+    given = {"preset": a.preset, "env": a.env, "hide": a.hide, "hidden": a.hidden, "history": a.history,
+             "noise": a.noise, "demo_start_scale": a.demo_start_scale}
+    knobs = apply_preset(check_preset_key({k: v for k, v in given.items() if v is not None}, "diagnose"))
     meta: dict[str, Any] = {}
     trajs = None
     if a.demos:
@@ -492,12 +504,10 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
         check_trajectories(trajs, space, where=f"--demos {a.demos}", state_dim=state_dim)
     expert = load_expert(_expert_spec(a, a.expert or knobs.get("expert")), env_id)  # a preset may name its expert
     if trajs is None:
-        if not a.preset:
-            raise ConfigError("give --demos FILE or --preset NAME")
         noise = float(knobs.get("noise", 0.0))
         trajs = collect_demos(env_id, expert, a.n, seed=streams.reset_seed(0, "diagnose", 2), env_kwargs=env_kwargs,
                               noise=Noise(eps=noise) if space.discrete else Noise(sigma=noise),
-                              start_scale=float(knobs.get("demo_start_scale", 1.0)))  # the preset's demonstrator
+                              start_scale=float(knobs.get("demo_start_scale", 1.0)))  # the preset's (or flags') demonstrator
     fit = FitConfig(steps=a.steps, standardize=str(knobs.get("standardize", FitConfig().standardize)))  # its learner
     d = diagnose(env_id, trajs, space, expert, BCConfig(policy=pcfg, fit=fit), seeds=a.seeds,
                  episodes=a.episodes, env_kwargs=env_kwargs, progress=not a.json)
