@@ -146,6 +146,27 @@ PRESETS: dict[str, dict[str, Any]] = {
         "steps): GOLDILOCKS, BC score 0.165, held-out error 0.015 vs mismatch 0.048, coverage 0.96, ratio q99 26. "
         "New BC (2026-12-18, seeds 0-4): BC 800.8 ± 500.1, DAgger 4372.6 (+3571.8 [+2676.0, +4040.7], 5/5 seeds).",
     },
+    "hopper/goldilocks": {
+        "regime": "goldilocks",
+        "knobs": {"env": "Hopper-v5", "hide": [8, 9, 10], "noise": 0.3, "hidden": [512, 512]},
+        "description": "The three joint velocities (obs 8-10) hidden from the learner (misspecified: the expert sees "
+        "them), demonstrator with Gaussian action noise σ = 0.3 of the half-range (labels stay the expert's intended "
+        "actions), whose perturbed states cover where BC goes. hopper/hard is the same mask without the noise.",
+        "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
+        "episodes) and diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 818 (score 0.23), coverage 0.84, ratio q99 2.1e4; "
+        "per-seed BC and DAgger and the confirmation on seeds 1000-1004 (mujoco-presets-confirm): docs/presets.md.",
+    },
+    "hopper/hard": {
+        "regime": "hard",
+        "knobs": {"env": "Hopper-v5", "hide": [8, 9, 10], "noise": 0.0, "hidden": [512, 512]},
+        "description": "The three joint velocities (obs 8-10) hidden from the learner, noiseless demonstrator: BC "
+        "collapses into states the demonstrations never visit (diagnose: coverage 0.31) while DAgger recovers the "
+        "expert. hopper/goldilocks adds demonstrator noise to the same mask.",
+        "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
+        "episodes): expert 3527.3, BC 888.0 (928 / 873 / 280 / 1897 / 463), DAgger (library default) 3491.4 (better on "
+        "5 of 5 seeds, 47k queries); diagnose (3 seeds, 3k steps): HARD, BC 783 (score 0.22), coverage 0.31, ratio q99 "
+        "1.1e10. Confirmation on seeds 1000-1004 (mujoco-presets-confirm): docs/presets.md.",
+    },
     "hopper/easy": {
         "regime": "easy",
         "knobs": {"env": "Hopper-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
