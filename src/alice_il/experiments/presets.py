@@ -154,7 +154,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "actions), whose perturbed states cover where BC goes. hopper/hard is the same mask without the noise.",
         "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
         "episodes) and diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 818 (score 0.23), coverage 0.84, ratio q99 2.1e4; "
-        "per-seed BC and DAgger and the confirmation on seeds 1000-1004 (mujoco-presets-confirm): docs/presets.md.",
+        "seeds 0-4: expert 3527.3, BC 1025.1 (1337 / 1200 / 846 / 658 / 1084), DAgger (library default) 3112.6 (better on 5 of "
+        "5, 46k queries). Confirmed on seeds 1000-1004 (mujoco-presets-confirm): BC 1218.4, DAgger 3384.0, Δ +2165.6 "
+        "[+1796.0, +2358.2], 5 of 5 seeds.",
     },
     "hopper/hard": {
         "regime": "hard",
@@ -165,7 +167,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
         "episodes): expert 3527.3, BC 888.0 (928 / 873 / 280 / 1897 / 463), DAgger (library default) 3491.4 (better on "
         "5 of 5 seeds, 47k queries); diagnose (3 seeds, 3k steps): HARD, BC 783 (score 0.22), coverage 0.31, ratio q99 "
-        "1.1e10. Confirmation on seeds 1000-1004 (mujoco-presets-confirm): docs/presets.md.",
+        "1.1e10. Confirmed on seeds 1000-1004 (mujoco-presets-confirm): BC 845.2, DAgger 3370.8, Δ +2525.6 [+1936.0, "
+        "+3128.8], 5 of 5 seeds.",
     },
     "hopper/easy": {
         "regime": "easy",
