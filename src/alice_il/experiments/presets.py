@@ -170,6 +170,29 @@ PRESETS: dict[str, dict[str, Any]] = {
         "1.1e10. Confirmed on seeds 1000-1004 (mujoco-presets-confirm): BC 845.2, DAgger 3370.8, Δ +2525.6 [+1936.0, "
         "+3128.8], 5 of 5 seeds.",
     },
+    "walker2d/goldilocks": {
+        "regime": "goldilocks",
+        "knobs": {"env": "Walker2d-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
+        "description": "Full observation, noiseless demonstrator, MLP (512, 512): the paper's Easy construction, but BC "
+        "does not clone the CrossQ expert's gait from 25 demonstrations (at 3k or 10k steps) while the demonstrations "
+        "cover where it goes; no walker2d/easy preset exists.",
+        "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
+        "episodes): expert 4423.8, BC 2543.2 (2147 / 1392 / 1448 / 3674 / 4055), DAgger (library default) 4381.9, Δ "
+        "+1838.7 [+864.8, +2782.6], 5 of 5 seeds, 49k queries; diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 2724 (score "
+        "0.62), held-out error 0.024 vs mismatch 0.389, coverage 0.83, ratio q99 58. walker2d-budget (10k steps, 7 "
+        "seeds): BC 2945.6, so not Easy at a larger budget either. Confirmation (seeds 1000-1004): docs/presets.md.",
+    },
+    "walker2d/hard": {
+        "regime": "hard",
+        "knobs": {"env": "Walker2d-v5", "hide": [], "noise": 0.0, "hidden": [512, 512], "demo_start_scale": 0.0},
+        "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset state "
+        "while the learner starts from the env's own initial distribution: one path of demonstrations, an unbounded "
+        "density ratio by construction (the classic-control Hard presets' construction).",
+        "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates): expert 4423.8, BC 736.8 (1054 / 827 / "
+        "483 / 890 / 430), DAgger (library default) 4412.2, Δ +3675.4 [+3479.0, +3892.1], 5 of 5 seeds, 48k queries; diagnose (3 "
+        "seeds, 3k steps): HARD, BC 351 (score 0.08), coverage 0.00, ratio q99 7.8e7. Confirmation (seeds 1000-1004): "
+        "docs/presets.md.",
+    },
     "hopper/easy": {
         "regime": "easy",
         "knobs": {"env": "Hopper-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
