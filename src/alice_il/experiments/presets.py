@@ -19,6 +19,10 @@ RETIRED: dict[str, str] = {
     "cartpole/goldilocks": "retired on 2026-12-17: with the raw-input BC no DAgger beats BC there (seeds 0-19 and "
     "1000-1009, docs/presets.md), so it is not Goldilocks; its knobs were env = 'CartPole-v1', hide = [1], "
     "noise = 0.3, hidden = [64], standardize = 'none' (give them explicitly to run that task)",
+    "walker2d/goldilocks": "retired on 2026-12-20, the day it was made: calibrated on seeds 0-4 (BC 2543.2, DAgger "
+    "4381.9, +1838.7 [+864.8, +2782.6]) but its confirmation on seeds 1000-1004 failed the rule (BC 3888.8, DAgger "
+    "4310.8, +422.0 [-92.2, +996.4], docs/presets.md); its knobs were env = 'Walker2d-v5', hide = [], noise = 0.0, "
+    "hidden = [512, 512] (give them explicitly to run that task)",
 }
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -169,18 +173,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         "5 of 5 seeds, 47k queries); diagnose (3 seeds, 3k steps): HARD, BC 783 (score 0.22), coverage 0.31, ratio q99 "
         "1.1e10. Confirmed on seeds 1000-1004 (mujoco-presets-confirm): BC 845.2, DAgger 3370.8, Δ +2525.6 [+1936.0, "
         "+3128.8], 5 of 5 seeds.",
-    },
-    "walker2d/goldilocks": {
-        "regime": "goldilocks",
-        "knobs": {"env": "Walker2d-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
-        "description": "Full observation, noiseless demonstrator, MLP (512, 512): the paper's Easy construction, but BC "
-        "does not clone the CrossQ expert's gait from 25 demonstrations (at 3k or 10k steps) while the demonstrations "
-        "cover where it goes; no walker2d/easy preset exists.",
-        "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
-        "episodes): expert 4423.8, BC 2543.2 (2147 / 1392 / 1448 / 3674 / 4055), DAgger (library default) 4381.9, Δ "
-        "+1838.7 [+864.8, +2782.6], 5 of 5 seeds, 49k queries; diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 2724 (score "
-        "0.62), held-out error 0.024 vs mismatch 0.389, coverage 0.83, ratio q99 58. walker2d-budget (10k steps, 7 "
-        "seeds): BC 2945.6, so not Easy at a larger budget either. Confirmation (seeds 1000-1004): docs/presets.md.",
     },
     "walker2d/hard": {
         "regime": "hard",
