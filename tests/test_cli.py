@@ -171,12 +171,16 @@ def test_diagnose_uses_the_presets_own_expert(capsys):
 
 def test_diagnose_generates_demos_from_its_flags(capsys):
     """Without --demos or --preset, diagnose generates them with the demonstrator its flags describe:
-    every demonstration from the mean reset state leaves the learner's states uncovered."""
-    args = ["diagnose", "--env", "CartPole-v1", "--n", "4", "--steps", "50", "--seeds", "1", "--episodes", "2",
-            "--demo-start-scale", "0", "--json"]
-    assert cli.main(args) == 0
-    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert d["n_demo_states"] > 0 and d["coverage"] < 0.5
+    every demonstration from the mean reset state covers less of the learner's states than
+    demonstrations from the env's own starts (same seeds, same learner)."""
+    args = ["diagnose", "--env", "CartPole-v1", "--n", "4", "--steps", "50", "--seeds", "1", "--episodes", "2", "--json"]
+    coverage = {}
+    for scale in ("0", None):
+        assert cli.main(args + (["--demo-start-scale", scale] if scale else [])) == 0
+        d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert d["n_demo_states"] > 0
+        coverage[scale] = d["coverage"]
+    assert coverage["0"] < coverage[None], coverage
 
 
 def test_help_shows_each_default_once(capsys):

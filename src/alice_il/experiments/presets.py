@@ -157,9 +157,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "them), demonstrator with Gaussian action noise σ = 0.3 of the half-range (labels stay the expert's intended "
         "actions), whose perturbed states cover where BC goes. hopper/hard is the same mask without the noise.",
         "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
-        "episodes) and diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 818 (score 0.23), coverage 0.84, ratio q99 2.1e4; "
-        "seeds 0-4: expert 3527.3, BC 1025.1 (1337 / 1200 / 846 / 658 / 1084), DAgger (library default) 3112.6 (better on 5 of "
-        "5, 46k queries). Confirmed on seeds 1000-1004 (mujoco-presets-confirm): BC 1218.4, DAgger 3384.0, Δ +2165.6 "
+        "episodes): expert 3527.3, BC 1025.1 (1337 / 1200 / 846 / 658 / 1084), DAgger (library default) 3112.6 (better on 5 of "
+        "5, 46k queries); diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 818 (score 0.23), coverage 0.84, ratio q99 2.1e4. "
+        "Confirmed on seeds 1000-1004 (mujoco-presets-confirm): BC 1218.4, DAgger 3384.0, Δ +2165.6 "
         "[+1796.0, +2358.2], 5 of 5 seeds.",
     },
     "hopper/hard": {
@@ -182,8 +182,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "density ratio by construction (the classic-control Hard presets' construction).",
         "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates): expert 4423.8, BC 736.8 (1054 / 827 / "
         "483 / 890 / 430), DAgger (library default) 4412.2, Δ +3675.4 [+3479.0, +3892.1], 5 of 5 seeds, 48k queries; diagnose (3 "
-        "seeds, 3k steps): HARD, BC 351 (score 0.08), coverage 0.00, ratio q99 7.8e7. Confirmation (seeds 1000-1004): "
-        "docs/presets.md.",
+        "seeds, 3k steps): HARD, BC 351 (score 0.08), coverage 0.00, ratio q99 7.8e7. Confirmed on seeds 1000-1004 "
+        "(mujoco-presets-confirm): BC 512.0, DAgger 4414.9, Δ +3902.8 [+3760.4, +4021.1], 5 of 5 seeds.",
     },
     "hopper/easy": {
         "regime": "easy",
