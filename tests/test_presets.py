@@ -7,6 +7,7 @@ import pytest
 from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
 from alice_il.experiments.presets import PRESETS, apply_preset, preset_names
+from alice_il.experiments.runner import cell_keys
 from alice_il.experts import load_expert
 from alice_il.policies import PolicyConfig
 
@@ -47,3 +48,18 @@ def test_explicit_keys_override_a_preset_and_unknown_presets_are_rejected():
 def test_a_retired_preset_says_why_and_gives_its_knobs():
     with pytest.raises(ConfigError, match=r"cartpole/goldilocks.*retired.*hide = \[1\]"):
         apply_preset({"preset": "cartpole/goldilocks"})
+
+
+def test_a_presets_knobs_are_in_its_rows_key(monkeypatch):
+    """presets.py is outside the code digest (its text is documentation); what keeps a row from
+    being reused after a preset's knobs change is that the resolved knobs are in the row's key."""
+    def key() -> str:
+        cfg = from_dict(RunConfig, apply_preset({"preset": "mountaincar/goldilocks", "algo": "bc"}), where="t")
+        return cell_keys(cfg, [0])[0]
+
+    before = key()
+    monkeypatch.setitem(PRESETS["mountaincar/goldilocks"], "calibration", "re-measured")
+    assert key() == before
+    knobs = {**PRESETS["mountaincar/goldilocks"]["knobs"], "noise": 0.25}
+    monkeypatch.setitem(PRESETS["mountaincar/goldilocks"], "knobs", knobs)
+    assert key() != before

@@ -94,6 +94,8 @@ def test_code_digest_follows_result_affecting_source(tmp_path: Path) -> None:
     before = digests()
     assert len(set(before.values())) == len(before)  # each algorithm's rows have their own digest
     (root / "experiments" / "report.py").write_text("# the report cannot change a row\n")
+    presets = root / "experiments" / "presets.py"
+    presets.write_text(presets.read_text().replace('"calibration": "', '"calibration": "re-measured: ', 1))
     fit = root / "algorithms" / "fit.py"
     text = fit.read_text()
     fit.write_text(text.replace('"""', '"""Edited documentation. ', 1) + "\n# a comment\n")
