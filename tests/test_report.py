@@ -301,3 +301,23 @@ def test_a_field_added_later_reads_as_its_default_and_a_repeated_seed_keeps_the_
     assert len(an.groups) == 1 and an.groups[0].n == 2 and an.groups[0].duplicates == 2
     assert [r["return_mean"] for r in an.groups[0].rows] == [200.0, 201.0]
     assert "2 more rows repeated a configuration's seed" in report.markdown(old + new, "t")
+
+
+def test_continuous_rows_report_the_action_distance_beside_the_mismatch(tmp_path: Path) -> None:
+    rows = []
+    for preset, bc_ad in (("hopper/easy", 0.01), ("hopper/hard", 0.2)):
+        for seed in range(5):
+            for algo, ad in (("bc", bc_ad), ("dagger", 0.02)):
+                rows.append(mk(algo, seed, 1000.0 + seed, 0.5, info={"action_distance": ad + 0.001 * seed},
+                               preset=preset, env="Hopper-v5", hidden=(512, 512)))
+    md = report.markdown(rows, "t")
+    head = next(ln for ln in md.split("## Results per configuration", 1)[1].splitlines() if ln.startswith("| env"))
+    cols = [c.strip() for c in head.strip("|").split("|")]
+    cells = {(r[1], r[3]): r[cols.index("action distance")] for r in table_rows(md, "## Results per configuration")}
+    assert cells[("hopper/hard", "bc")] == "0.2020 ± 0.0016" and cells[("hopper/easy", "dagger")] == "0.0220 ± 0.0016"
+    glance = {r[1]: r for r in table_rows(md, "## Regimes at a glance")}
+    assert "ad 0.202 [" in glance["hopper/hard"][3]
+    report.write_csv(rows, tmp_path / "r.csv")
+    assert "action_distance" in (tmp_path / "r.csv").read_text().splitlines()[0]
+    discrete = report.markdown([mk("bc", s, 100.0) for s in range(5)], "t")
+    assert "action distance" not in discrete

@@ -45,7 +45,8 @@ from alice_il.utils import atomic_path, atomic_write_text, stable_hash
 CSV_FIELDS = [
     "env", "preset", "algo", "seed", "demos", "noise", "hide", "history", "hidden", "max_steps",
     "return_mean", "return_std", "expert_return_mean", "random_return_mean", "normalized_score",
-    "mismatch", "mismatch_mse", "heldout_error", "expert_queries", "ess", "wall_s", "version", "params",
+    "mismatch", "mismatch_mse", "action_distance", "heldout_error", "expert_queries", "ess", "wall_s", "version",
+    "params",
 ]
 
 LEVEL = 0.95
@@ -620,20 +621,23 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
         out += ["", "## About this suite", "", "*As written in the suite file; the settings actually run are listed above.*",
                 "", description.strip()]
     out += ["", "## Results per configuration", ""]
+    continuous = _has_action_distance(an.groups)
     lines, methods = [], []
     for g in an.groups:
         ret, mm, he, ns, q = (g.vals(k) for k in ("return_mean", "mismatch", "heldout_error", "normalized_score",
                                                    "expert_queries"))
         c, cm = interval(ret), interval(mm)
         methods += [c.method, cm.method]
+        dist = [_dist_cell(g.vals("action_distance"))] if continuous else []
         lines.append("| " + " | ".join([
             *an.labels(g), str(g.n), _method_cell(c, g.n),
             f"{_fmt(_nanmean(ret))} ± {_fmt(std(ret))}", _ci_cell(c, 1), _fmt(_nanmean(ns), 3),
-            f"{_fmt(_nanmean(mm), 4)} ± {_fmt(std(mm), 4)}", _ci_cell(cm, 4), _fmt(_nanmean(he), 4),
+            f"{_fmt(_nanmean(mm), 4)} ± {_fmt(std(mm), 4)}", _ci_cell(cm, 4), *dist, _fmt(_nanmean(he), 4),
             _fmt(_nanmean(q), 0)]) + " |")
     out += _caption("Return and mismatch: mean ± std (ddof = 1) over seeds, and the 95% CI of the mean (CI column: "
-                    "the method used).", methods)
-    out += an.header("seeds", "CI", "return", "95% CI", "normalised", "mismatch", "95% CI", "held-out err", "expert queries")
+                    "the method used)." + (_DIST_TEXT if continuous else ""), methods)
+    out += an.header("seeds", "CI", "return", "95% CI", "normalised", "mismatch", "95% CI",
+                     *(["action distance"] if continuous else []), "held-out err", "expert queries")
     out += lines
     out += pivot(an)
     out += _comparisons(an)
@@ -641,6 +645,19 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
     out += _aggregates(an)
     out += _plots_section(an)
     return "\n".join(out) + "\n"
+
+
+_DIST_TEXT = (" Continuous actions also get the graded companion of the thresholded mismatch, the action distance: "
+              "the mean over visited states of |a − a*| / (high − low), averaged over action dimensions (0 = the "
+              "expert's action; mean ± std over seeds).")
+
+
+def _has_action_distance(groups: list[Group]) -> bool:
+    return any(np.isfinite(g.vals("action_distance")).any() for g in groups)
+
+
+def _dist_cell(d: np.ndarray) -> str:
+    return "—" if not np.isfinite(d).any() else f"{_fmt(_nanmean(d), 4)} ± {_fmt(std(d), 4)}"
 
 
 def _nanmean(a: np.ndarray) -> float:
@@ -673,16 +690,22 @@ def pivot(an: Analysis) -> list[str]:
             if gc is None:
                 cells.append("—")
                 continue
-            ns, mm = gc.vals("normalized_score"), gc.vals("mismatch")
+            ns, mm, ad = gc.vals("normalized_score"), gc.vals("mismatch"), gc.vals("action_distance")
             c, cm = interval(ns), interval(mm)
             methods += [c.method, cm.method]
+            dist = ""
+            if np.isfinite(ad).any():
+                cd = interval(ad)
+                methods.append(cd.method)
+                dist = f"<br>ad {_fmt(_nanmean(ad), 3)} {_ci_cell(cd, 3)}"
             cells.append(f"{_fmt(_nanmean(ns), 2)} {_ci_cell(c, 2)}<br>mm {_fmt(_nanmean(mm), 3)} {_ci_cell(cm, 3)}"
-                         + (" ⚠" if gc.n < MIN_SEEDS else ""))
+                         + dist + (" ⚠" if gc.n < MIN_SEEDS else ""))
         lines.append("| " + " | ".join([*s, regime, *cells]) + " |")
     head = ["env", "setting", *an.extra, "regime", *algos]
     return (["", f"## Regimes at a glance ({demos} demonstrations)", ""]
-            + _caption("Normalised score (random = 0, expert = 1) and on-policy mismatch (mm), mean [95% CI] over seeds.",
-                       methods)
+            + _caption("Normalised score (random = 0, expert = 1) and on-policy mismatch (mm), mean [95% CI] over seeds"
+                       + ("; for continuous actions also the action distance (ad, mean |a − a*| / (high − low) on visited "
+                          "states)." if _has_action_distance(gs) else "."), methods)
             + ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines)
 
 
