@@ -17,7 +17,9 @@ REGIMES = {"easy", "goldilocks", "hard"}
 @pytest.mark.parametrize("name", preset_names())
 def test_preset_is_well_formed(name):
     p = PRESETS[name]
-    assert set(p) == {"regime", "knobs", "description", "calibration"}, name
+    assert {"regime", "knobs", "description", "calibration"} <= set(p) <= {"regime", "knobs", "description",
+                                                                        "calibration", "diagnose"}, name
+    assert p.get("diagnose", "EASY").split(",")[0] in {"EASY", "GOLDILOCKS", "HARD"}, name
     assert p["regime"] in REGIMES
     assert p["description"] and p["calibration"]
     cfg = from_dict(RunConfig, apply_preset({"preset": name, "algo": "bc"}), where=name)

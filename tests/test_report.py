@@ -317,6 +317,7 @@ def test_continuous_rows_report_the_action_distance_beside_the_mismatch(tmp_path
     assert cells[("hopper/hard", "bc")] == "0.2020 ± 0.0016" and cells[("hopper/easy", "dagger")] == "0.0220 ± 0.0016"
     glance = {r[1]: r for r in table_rows(md, "## Regimes at a glance")}
     assert "ad 0.202 [" in glance["hopper/hard"][3]
+    assert glance["hopper/hard"][2].startswith("hard<br>diagnose: HARD, coverage")  # the preset's diagnose verdict
     report.write_csv(rows, tmp_path / "r.csv")
     assert "action_distance" in (tmp_path / "r.csv").read_text().splitlines()[0]
     discrete = report.markdown([mk("bc", s, 100.0) for s in range(5)], "t")

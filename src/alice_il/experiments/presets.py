@@ -4,7 +4,8 @@ A preset fixes the env, the learner's view and class, the demonstrator and the h
 expert is the shipped one and demonstrations are regenerated bit-for-bit from the seed
 (``collect_demos`` hashes everything that produced them). In a suite or ``alice-il run``,
 ``preset = "acrobot/goldilocks"`` fills in these knobs; keys given explicitly override them.
-Each preset records the measurements that placed it in its regime (``calibration``).
+Each preset records the measurements that placed it in its regime (``calibration``) and, where it
+was run, ``alice-il diagnose``'s verdict on it (``diagnose``: 3 BC seeds on one demonstration set).
 """
 
 from __future__ import annotations
@@ -28,12 +29,14 @@ RETIRED: dict[str, str] = {
 PRESETS: dict[str, dict[str, Any]] = {
     "cartpole/easy": {
         "regime": "easy",
+        "diagnose": "EASY, coverage 0.996",
         "knobs": {"env": "CartPole-v1", "hide": [], "noise": 0.0, "hidden": [64], "standardize": "none"},
         "description": "Full observation, noiseless demonstrator: realizable; BC matches the expert.",
         "calibration": "easy-classic (7 seeds, 100k steps): expert 500.0 ± 0.0, BC 500.0 ± 0.0, BC+H 500.0 ± 0.0.",
     },
     "cartpole/hard": {
         "regime": "hard",
+        "diagnose": "HARD, coverage 0.000",
         "knobs": {"env": "CartPole-v1", "hide": [], "noise": 0.0, "hidden": [64], "standardize": "none",
                   "demo_start_scale": 0.0},
         "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset "
@@ -47,6 +50,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "acrobot/easy": {
         "regime": "easy",
+        "diagnose": "EASY, coverage 0.93",
         "knobs": {"env": "Acrobot-v1", "hide": [], "noise": 0.0, "hidden": [64]},
         "description": "Full observation, noiseless demonstrator: realizable; BC matches the expert.",
         "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert -90.6, BC -84.5 ± 5.3 (mismatch 0.013); "
@@ -54,6 +58,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "acrobot/goldilocks": {
         "regime": "goldilocks",
+        "diagnose": "EASY, coverage 0.947 (on its one demonstration set; the benchmark's BC is bimodal over sets, docs/presets.md)",
         "knobs": {"env": "Acrobot-v1", "hide": [4, 5], "history": 1, "noise": 0.0, "hidden": [64]},
         "description": "Both joint velocities hidden from the learner (misspecified), which reads its previous action "
         "(history = 1, so BC here is BC+H): it latches onto the previous torque; the demonstrations still cover the "
@@ -64,6 +69,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "mountaincar/easy": {
         "regime": "easy",
+        "diagnose": "EASY, coverage 0.72",
         "knobs": {"env": "MountainCar-v0", "hide": [], "noise": 0.0, "hidden": [64]},
         "description": "Full observation, noiseless demonstrator: realizable; BC matches the expert.",
         "calibration": "5 seeds (25 demos, 10k steps, 20 episodes): expert -105.2, BC -108.7 ± 0.2 (mismatch 0.050); "
@@ -71,6 +77,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "mountaincar/goldilocks": {
         "regime": "goldilocks",
+        "diagnose": "GOLDILOCKS, coverage 0.817",
         "knobs": {"env": "MountainCar-v0", "hide": [0], "noise": 0.3, "hidden": [64]},
         "description": "Car position hidden from the learner (misspecified: it sees only the velocity), demonstrator "
         "with ε = 0.3 random actions (coverage of the learner's states: bounded ratio).",
@@ -81,6 +88,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "mountaincar/hard": {
         "regime": "hard",
+        "diagnose": "HARD, coverage 0.000",
         "knobs": {"env": "MountainCar-v0", "hide": [], "noise": 0.0, "hidden": [64], "demo_start_scale": 0.0},
         "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset "
         "state (position -0.5, velocity 0) while the learner starts anywhere in [−0.6, −0.4]: one path of "
@@ -91,6 +99,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "yellow-light/easy": {
         "regime": "easy",
+        "diagnose": "EASY, coverage 0.94",
         "knobs": {"env": "alice_il/YellowLight-v0", "expert": "alice_il.envs.yellow_light:expert", "hide": [], "noise": 0.0,
                   "hidden": [64]},
         "description": "Full observation (speed, crosswalk and pedal visible), noiseless demonstrator: BC matches the "
@@ -101,6 +110,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "yellow-light/goldilocks": {
         "regime": "goldilocks",
+        "diagnose": "GOLDILOCKS, coverage 0.998",
         "knobs": {"env": "alice_il/YellowLight-v0", "expert": "alice_il.envs.yellow_light:expert", "hide": [5, 6],
                   "noise": 0.3, "hidden": [64]},
         "description": "The light's timer and the crosswalk hidden from the learner (misspecified: it cannot tell how "
@@ -112,6 +122,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "yellow-light/hard": {
         "regime": "hard",
+        "diagnose": "HARD, coverage 0.000",
         "knobs": {"env": "alice_il/YellowLight-v0", "expert": "alice_il.envs.yellow_light:expert", "hide": [], "noise": 0.0,
                   "hidden": [64], "demo_start_scale": 0.0},
         "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset "
@@ -131,6 +142,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "halfcheetah/easy": {
         "regime": "easy",
+        "diagnose": "EASY, coverage 0.991",
         "knobs": {"env": "HalfCheetah-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
         "description": "Full observation, noiseless demonstrator, MLP (512, 512) as in the paper: BC matches the "
         "shipped PPO expert.",
@@ -140,6 +152,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "halfcheetah/goldilocks": {
         "regime": "goldilocks",
+        "diagnose": "GOLDILOCKS, coverage 0.961",
         "knobs": {"env": "HalfCheetah-v5", "hide": [8, 9, 10, 11, 12, 13, 14, 15, 16], "noise": 0.0,
                   "hidden": [512, 512]},
         "description": "All velocities (qvel, obs 8-16) hidden from the learner, the standard POMDP construction "
@@ -152,6 +165,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "hopper/goldilocks": {
         "regime": "goldilocks",
+        "diagnose": "GOLDILOCKS, coverage 0.84",
         "knobs": {"env": "Hopper-v5", "hide": [8, 9, 10], "noise": 0.3, "hidden": [512, 512]},
         "description": "The three joint velocities (obs 8-10) hidden from the learner (misspecified: the expert sees "
         "them), demonstrator with Gaussian action noise σ = 0.3 of the half-range (labels stay the expert's intended "
@@ -164,6 +178,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "hopper/hard": {
         "regime": "hard",
+        "diagnose": "HARD, coverage 0.31",
         "knobs": {"env": "Hopper-v5", "hide": [8, 9, 10], "noise": 0.0, "hidden": [512, 512]},
         "description": "The three joint velocities (obs 8-10) hidden from the learner, noiseless demonstrator: BC "
         "collapses into states the demonstrations never visit (diagnose: coverage 0.31) while DAgger recovers the "
@@ -176,6 +191,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "walker2d/hard": {
         "regime": "hard",
+        "diagnose": "HARD, coverage 0.00",
         "knobs": {"env": "Walker2d-v5", "hide": [], "noise": 0.0, "hidden": [512, 512], "demo_start_scale": 0.0},
         "description": "Full observation, noiseless demonstrator, every demonstration started from the mean reset state "
         "while the learner starts from the env's own initial distribution: one path of demonstrations, an unbounded "
@@ -187,6 +203,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     "hopper/easy": {
         "regime": "easy",
+        "diagnose": "EASY, coverage 0.962",
         "knobs": {"env": "Hopper-v5", "hide": [], "noise": 0.0, "hidden": [512, 512]},
         "description": "Full observation, noiseless demonstrator, MLP (512, 512): BC matches the shipped TD3 expert.",
         "calibration": "easy-mujoco (7 seeds, 25 demos, 3k steps, lr 1e-3, 50 episodes): expert 3528.0 ± 1.3, "

@@ -683,7 +683,8 @@ def pivot(an: Analysis) -> list[str]:
     cell = {(row_of[id(g)], g.label): g for g in gs}
     lines, methods = [], []
     for s in settings:
-        regime = PRESETS.get(s[1], {}).get("regime", "—")
+        preset = PRESETS.get(s[1], {})
+        regime = preset.get("regime", "—") + (f"<br>diagnose: {preset['diagnose']}" if "diagnose" in preset else "")
         cells = []
         for a in algos:
             gc = cell.get((s, a))
@@ -703,7 +704,9 @@ def pivot(an: Analysis) -> list[str]:
         lines.append("| " + " | ".join([*s, regime, *cells]) + " |")
     head = ["env", "setting", *an.extra, "regime", *algos]
     return (["", f"## Regimes at a glance ({demos} demonstrations)", ""]
-            + _caption("Normalised score (random = 0, expert = 1) and on-policy mismatch (mm), mean [95% CI] over seeds"
+            + _caption("The regime is the preset's; under it, `alice-il diagnose`'s verdict on the preset (3 BC seeds on "
+                       "one demonstration set) where it was run. "
+                       "Normalised score (random = 0, expert = 1) and on-policy mismatch (mm), mean [95% CI] over seeds"
                        + ("; for continuous actions also the action distance (ad, mean |a − a*| / (high − low) on visited "
                           "states)." if _has_action_distance(gs) else "."), methods)
             + ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines)
