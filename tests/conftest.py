@@ -40,3 +40,43 @@ def pd_expert():
 
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def _assert_restore_replays(env, *, seed, warm, actions, disturb_seed, disturb=(), to_env=lambda a: a, min_len=1):
+    """Warm the env up from ``reset(seed)`` with ``warm`` actions, save its simulator state, then replay
+    ``actions`` from that state twice, the second time after disturbing the env (another reset and the
+    ``disturb`` actions): observations, rewards and done flags must match bit for bit, over more than
+    ``min_len`` steps. Returns the state."""
+    from alice_il.envs import get_state, observe, set_state
+
+    env.reset(seed=seed)
+    for a in warm:
+        env.step(to_env(a))
+    state, t = get_state(env), len(warm)
+
+    def replay():
+        set_state(env, state, t)
+        out = [(observe(env).copy(), 0.0, False, False)]
+        for a in actions:
+            o, r, term, trunc, _ = env.step(to_env(a))
+            out.append((np.array(o, copy=True), r, term, trunc))
+            if term or trunc:
+                break
+        return out
+
+    first = replay()
+    env.reset(seed=disturb_seed)
+    for a in disturb:
+        env.step(to_env(a))
+    second = replay()
+    assert len(first) == len(second) > min_len
+    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(first, second):
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2 and te1 == te2 and tr1 == tr2
+    return state
+
+
+@pytest.fixture
+def assert_restore_replays():
+    """``get_state`` / ``set_state`` round trip: see ``_assert_restore_replays``."""
+    return _assert_restore_replays

@@ -16,39 +16,6 @@ from alice_il.envs.sim import SimulatorError
 CLASSIC = ["CartPole-v1", "Acrobot-v1", "MountainCar-v0", "Pendulum-v1"]
 
 
-def replay(env, state, t, actions, discrete):
-    set_state(env, state, t)
-    out = []
-    for a in actions:
-        o, r, term, trunc, _ = env.step(a.item() if discrete else a)
-        out.append((o.copy(), r, term, trunc))
-        if term or trunc:
-            break
-    return out
-
-
-@pytest.mark.parametrize("env_id", CLASSIC)
-def test_restored_state_replays_identically(env_id):
-    env = make(env_id)
-    space = space_of(env)
-    rng = np.random.default_rng(0)
-    env.reset(seed=3)
-    for a in space.random_actions(rng, 7):
-        env.step(a.item() if space.discrete else a)
-    s = get_state(env)
-    assert s.dtype == np.float64 and s.ndim == 1
-    actions = space.random_actions(rng, 50)
-    first = replay(env, s, 7, actions, space.discrete)
-    env.reset(seed=99)  # disturb the env completely, then restore
-    for a in space.random_actions(rng, 3):
-        env.step(a.item() if space.discrete else a)
-    second = replay(env, s, 7, actions, space.discrete)
-    assert len(first) == len(second) > 0
-    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(first, second):
-        np.testing.assert_array_equal(o1, o2)
-        assert r1 == r2 and te1 == te2 and tr1 == tr2
-
-
 @pytest.mark.parametrize("env_id", CLASSIC)
 def test_observe_matches_reset_observation(env_id):
     env = make(env_id)
@@ -99,24 +66,16 @@ def test_action_history_and_mask_wrappers():
 MUJOCO = ["Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Reacher-v5", "alice_il/AntNoContact-v5"]
 
 
-@pytest.mark.parametrize("env_id", MUJOCO)
-def test_mujoco_restored_state_replays_50_steps_identically(env_id):
+@pytest.mark.parametrize("env_id", CLASSIC + MUJOCO)
+def test_restored_state_replays_identically(env_id, assert_restore_replays):
     env = make(env_id)
     space = space_of(env)
-    rng = np.random.default_rng(1)
-    env.reset(seed=5)
-    for a in space.random_actions(rng, 10):
-        env.step(a)
-    s = get_state(env)
-    actions = space.random_actions(rng, 50)
-    first = replay(env, s, 10, actions, False)
-    env.reset(seed=6)
-    second = replay(env, s, 10, actions, False)
-    assert len(first) == len(second)
-    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(first, second):
-        np.testing.assert_array_equal(o1, o2)
-        assert r1 == r2 and te1 == te2 and tr1 == tr2
+    rng = np.random.default_rng(0)
+    s = assert_restore_replays(env, seed=3, warm=space.random_actions(rng, 7), actions=space.random_actions(rng, 50),
+                               disturb_seed=99, disturb=space.random_actions(rng, 3),
+                               to_env=(lambda a: a.item()) if space.discrete else (lambda a: a))
+    assert s.dtype == np.float64 and s.ndim == 1
     if env_id == "Reacher-v5":  # the target lives in qpos: a restored state restores the target
         env.reset(seed=123)
-        set_state(env, s, 10)
+        set_state(env, s, 7)
         np.testing.assert_array_equal(env.unwrapped.data.qpos[-2:], s[2:4])

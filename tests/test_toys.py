@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from alice_il.envs import get_state, make, observe, set_state
+from alice_il.envs import get_state, make, set_state
 from alice_il.envs import toys as ty
 
 EPS = OMEGA = 1e-4
@@ -128,28 +128,10 @@ IDS = ["alice_il/ToyRecoverable-v0", "alice_il/ToyKRecoverable-v0", "alice_il/To
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_restored_state_replays_identically(env_id):
-    env = make(env_id, omega=0.4, horizon=60)
+def test_restored_state_replays_identically(env_id, assert_restore_replays):
     rng = np.random.default_rng(0)
-    env.reset(seed=3)
-    for a in rng.integers(2, size=5):
-        env.step(int(a))
-    s = get_state(env)
-    actions = rng.integers(2, size=40)
-
-    def replay():
-        set_state(env, s, 5)
-        first = observe(env)
-        return [first] + [env.step(int(a))[:4] for a in actions]
-
-    one = replay()
-    env.reset(seed=99)
-    env.step(1)
-    two = replay()
-    np.testing.assert_array_equal(one[0], two[0])
-    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(one[1:], two[1:]):
-        np.testing.assert_array_equal(o1, o2)
-        assert r1 == r2 and te1 == te2 and tr1 == tr2
+    assert_restore_replays(make(env_id, omega=0.4, horizon=60), seed=3, warm=rng.integers(2, size=5),
+                           actions=rng.integers(2, size=40), disturb_seed=99, disturb=[1], to_env=int)
 
 
 @pytest.mark.parametrize("env_id", IDS)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from alice_il.envs import get_state, make, observe, set_state
+from alice_il.envs import make, set_state
 from alice_il.envs import yellow_light as yl
 
 ENV = "alice_il/YellowLight-v0"
@@ -79,34 +79,10 @@ def test_penalties_for_red_light_pedestrians_and_needless_stops():
     assert info["needless_stop"] and r == -1.0
 
 
-def test_restored_state_replays_identically():
-    env = make(ENV)
+def test_restored_state_replays_identically(assert_restore_replays):
     rng = np.random.default_rng(0)
-    env.reset(seed=5)
-    for a in rng.integers(2, size=9):
-        env.step(int(a))
-    s = get_state(env)
-    actions = rng.integers(2, size=45)
-
-    def replay():
-        set_state(env, s, 9)
-        out = [observe(env)]
-        for a in actions:
-            o, r, te, tr, _ = env.step(int(a))
-            out.append((o, r, te, tr))
-            if te or tr:
-                break
-        return out
-
-    one = replay()
-    env.reset(seed=77)
-    env.step(1)
-    two = replay()
-    np.testing.assert_array_equal(one[0], two[0])
-    assert len(one) == len(two) > 10
-    for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(one[1:], two[1:]):
-        np.testing.assert_array_equal(o1, o2)
-        assert r1 == r2 and te1 == te2 and tr1 == tr2
+    assert_restore_replays(make(ENV), seed=5, warm=rng.integers(2, size=9), actions=rng.integers(2, size=45),
+                           disturb_seed=77, disturb=[1], to_env=int, min_len=11)
 
 
 def test_demonstrations_have_the_hazard_structure_behind_latching():

@@ -88,6 +88,7 @@ def set_state(env: gym.Env, state: np.ndarray, t: int = 0) -> None:
         import mujoco
 
         mujoco.mj_forward(m, d)
+        mujoco.mj_rnePostConstraint(m, d)  # the contact forces (cfrc_ext) an Ant observation reads, as after a step
     else:
         get_state(env)  # raises the explanatory SimulatorError
     _set_elapsed(env, t)
