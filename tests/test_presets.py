@@ -19,7 +19,8 @@ def test_preset_is_well_formed(name):
     p = PRESETS[name]
     assert {"regime", "knobs", "description", "calibration"} <= set(p) <= {"regime", "knobs", "description",
                                                                         "calibration", "diagnose"}, name
-    assert p.get("diagnose", "EASY").split(",")[0] in {"EASY", "GOLDILOCKS", "HARD"}, name
+    if "diagnose" in p:  # diagnose's verdict, where it was run on the preset
+        assert p["diagnose"].split(",")[0] in {"EASY", "GOLDILOCKS", "HARD"}, name
     assert p["regime"] in REGIMES
     assert p["description"] and p["calibration"]
     cfg = from_dict(RunConfig, apply_preset({"preset": name, "algo": "bc"}), where=name)

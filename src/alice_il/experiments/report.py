@@ -682,6 +682,7 @@ def pivot(an: Analysis) -> list[str]:
         return []
     cell = {(row_of[id(g)], g.label): g for g in gs}
     lines, methods = [], []
+    continuous = _has_action_distance(gs)
     for s in settings:
         preset = PRESETS.get(s[1], {})
         regime = preset.get("regime", "—") + (f"<br>diagnose: {preset['diagnose']}" if "diagnose" in preset else "")
@@ -708,7 +709,7 @@ def pivot(an: Analysis) -> list[str]:
                        "one demonstration set) where it was run. "
                        "Normalised score (random = 0, expert = 1) and on-policy mismatch (mm), mean [95% CI] over seeds"
                        + ("; for continuous actions also the action distance (ad, mean |a − a*| / (high − low) on visited "
-                          "states)." if _has_action_distance(gs) else "."), methods)
+                          "states)." if continuous else "."), methods)
             + ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines)
 
 
