@@ -305,7 +305,7 @@ def test_sbx_recipes_resolve_and_need_the_train_extra(tmp_path, monkeypatch) -> 
 
     for env_id, rec in CANDIDATES.items():
         r = resolve_recipe(env_id, rec)
-        assert is_sbx(r) and r["algo"] == "sbx_crossq"
+        assert is_sbx(r) and r["algo"] in ("sbx_crossq", "sbx_td3")
     # SB3-only recipes keep their version keys (and so their cache keys)
     assert set(library_versions(resolve_recipe("Hopper-v5"))) == {"torch", "gymnasium", "stable_baselines3"}
     if importlib.util.find_spec("sbx") is None:

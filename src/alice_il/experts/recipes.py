@@ -249,6 +249,18 @@ PAPER_DQN: dict[str, Any] = {
 #: critic (RL-Zoo's [2048, 2048] runs at < 10 env steps/s on one core here). Pass as
 #: ``train_expert(env, recipe=CANDIDATES[env])``; ``RECIPES`` takes one over when it ships.
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "Walker2d-v5": _crossq_mujoco("Walker2d-v4", 1_000_000, [256, 256], ""),
+    # since 2026-12-21: SBX TD3 [128, 128] (288 env steps/s here against CrossQ's 78) for 3e6 steps,
+    # the budget at which TD3 reaches the paper's Walker2d return; the CrossQ run plateaued at 4.4-4.5k
+    "Walker2d-v5": {
+        **_td3_mujoco("Walker2d-v3", 3_000_000, ""),
+        "algo": "sbx_td3",
+        "hyperparams": {"learning_rate": 1e-3, "learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
+        "source": "rl-baselines3-zoo hyperparams/td3.yml Walker2d-v3 (mujoco defaults; SB3's lr 1e-3), "
+                  "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 3e6",
+    },
     "alice_il/AntNoContact-v5": _crossq_mujoco("Ant-v4", 1_000_000, [256, 256], ""),
 }
+
+#: The CrossQ Walker2d candidate (2026-12-17 to 12-20): stopped at 6e5 steps (shipped, 4,418.5), worse
+#: past it; its committed 6e5 resume checkpoint was replaced by the TD3 run's.
+CROSSQ_WALKER2D = _crossq_mujoco("Walker2d-v4", 1_000_000, [256, 256], "")
