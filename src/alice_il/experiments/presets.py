@@ -201,6 +201,20 @@ PRESETS: dict[str, dict[str, Any]] = {
         "seeds, 3k steps): HARD, BC 351 (score 0.08), coverage 0.00, ratio q99 7.8e7. Confirmed on seeds 1000-1004 "
         "(mujoco-presets-confirm): BC 512.0, DAgger 4414.9, Δ +3902.8 [+3760.4, +4021.1], 5 of 5 seeds.",
     },
+    "ant/hard": {
+        "regime": "hard",
+        "diagnose": "HARD, coverage 0.00",
+        "knobs": {"env": "alice_il/AntNoContact-v5", "hide": [], "noise": 0.0, "hidden": [512, 512],
+                  "demo_start_scale": 0.0},
+        "description": "AntNoContact (Ant-v5 without the contact forces), full observation, noiseless demonstrator, "
+        "every demonstration started from the mean reset state while the learner starts from the env's own initial "
+        "distribution: one path of demonstrations, an unbounded density ratio by construction (walker2d/hard's "
+        "construction).",
+        "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates): expert 5241.9, BC 2072.3 (2298 / "
+        "2216 / 2636 / 2439 / 773), DAgger (library default) 5372.2, Δ +3300.0 [+2946.7, +4094.8], 5 of 5 seeds, 47k "
+        "queries; diagnose (2026-12-21, 3 seeds, 3k steps): HARD, BC 2340 (score 0.43), held-out error 0.0003 vs "
+        "mismatch 0.64, coverage 0.00, ratio q99 3.2e4.",
+    },
     "hopper/easy": {
         "regime": "easy",
         "diagnose": "EASY, coverage 0.962",
