@@ -416,6 +416,27 @@ def test_recommended_alice_without_forward_is_alice_cov_with_alpha_by_validation
         assert a["expert_queries"] == 0
 
 
+def test_alice_trains_no_forward_candidate_where_the_coverage_gate_fired():
+    """On Hard demonstrations (one start path) the gate returns the BC start on every seed, so the
+    forward candidate, which could never win there, is not trained: the rows equal the rows without
+    it, simulator steps included, and carry no candidate scores."""
+    from dataclasses import replace
+
+    from alice_il.experiments import runner
+
+    cfg = RunConfig(algo="alice", demos=4, steps=200, eval_episodes=3, heldout=1, max_steps=30, hidden=(16,),
+                    demo_start_scale=0.0, expert="alice_il.experts.scripted:cartpole",
+                    params={"iterations": 1, "episodes": 3, "forward_options": {"episodes": 3, "steps_per_t": 5}})
+    seeds = [0, 1]
+    with_fwd = runner.run_cell(cfg, seeds, store=None, progress=False)
+    without = runner.run_cell(replace(cfg, params={**cfg.params, "forward_candidate": False, "forward_options": {}}),
+                              seeds, store=None, progress=False)
+    for a, b in zip(with_fwd, without):
+        assert a["coverage_gate"] is True and a["candidate"] == "iterative", a["coverage"]
+        assert "forward_score" not in a and "forward_return" not in a
+        assert (a["return_mean"], a["mismatch"], a["env_steps"]) == (b["return_mean"], b["mismatch"], b["env_steps"])
+
+
 @pytest.mark.parametrize("criterion", ["error", "coverage_t"])
 def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert, criterion):
     """Revision 4's forward candidate: every seed's row records both candidates' scores; a seed the
@@ -434,6 +455,9 @@ def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert, crit
     rev4 = runner.run_cell(replace(cfg, params={**cfg.params, **fwd}), seeds, store=None, progress=False)
     for a, b in zip(rev3, rev4):
         assert b["candidate"] in ("iterative", "forward") and b["expert_queries"] == 0
+        if b["coverage_gate"]:  # a gated seed trains no forward candidate (the next test)
+            assert b["candidate"] == "iterative" and "forward_score" not in b
+            continue
         assert {"loss", "error", "loss_t", "error_t", "coverage", "coverage_t", "rollout_return"} == set(b["forward_score"])
         assert "forward_return" in b
         crit = b["candidate_criterion"]

@@ -129,34 +129,44 @@ def forward_config(cfg: AliceConfig, val_fraction: float | None = None) -> Forwa
 
 
 def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovResult:
-    """Train the forward candidate on every seed, score it and the seed's iterative choice (both as
-    fitted on the same 80%) by one procedure, and return the forward policy where its criterion is
-    strictly lower (never when the coverage gate fired)."""
-    fwd = train_alice_cov_forward(task.demos, task.env_id, task.space, forward_config(cfg), task.seeds,
-                                  env_kwargs=task.env_kwargs, progress=task.progress)
+    """Train the forward candidate on every seed the coverage gate left open (a gated seed keeps its
+    BC start, so its candidate would be thrown away), score it and the seed's iterative choice (both
+    as fitted on the same 80%) by one procedure, and return the forward policy where its criterion
+    is strictly better. Seeds train independently, so leaving the gated ones out changes no other seed."""
+    open_ = [m for m, info in enumerate(res.info) if not info["coverage_gate"]]
+    for m, info in enumerate(res.info):
+        if m not in open_:
+            info.update({"candidate": "iterative", "candidate_criterion": cfg.candidate_criterion})
+            res.policies[m].info.update(info)
+    if not open_:
+        return res
+    fwd = train_alice_cov_forward([task.demos[m] for m in open_], task.env_id, task.space, forward_config(cfg),
+                                  [task.seeds[m] for m in open_], env_kwargs=task.env_kwargs, progress=task.progress)
     scorer = _Scorer(task, cfg)
     won = []
-    for m, info in enumerate(res.info):
+    for j, m in enumerate(open_):
+        info = res.info[m]
         iterative = res.also_evaluate[m][f"alpha_{info['alpha_selected']:g}"]  # the α choice as fitted on 80%
-        it, fw = scorer.score(m, iterative, 0), scorer.score(m, fwd.policies[m], 1)
-        win = bool(not info["coverage_gate"] and _forward_wins(fw, it, cfg))
+        it, fw = scorer.score(m, iterative, 0), scorer.score(m, fwd.policies[j], 1)
+        win = _forward_wins(fw, it, cfg)
         info.update({"candidate": "forward" if win else "iterative", "candidate_criterion": cfg.candidate_criterion,
                      "iterative_score": it, "forward_score": fw,
-                     "env_steps": int(info["env_steps"] + fwd.info[m]["env_steps"])})
-        res.also_evaluate[m]["forward"] = fwd.policies[m]
+                     "env_steps": int(info["env_steps"] + fwd.info[j]["env_steps"])})
+        res.also_evaluate[m]["forward"] = fwd.policies[j]
         if win:
-            won.append(m)
+            won.append(j)
     final = list(fwd.policies)
     if won and cfg.refit_all:
-        sub = train_alice_cov_forward([task.demos[m] for m in won], task.env_id, task.space,
-                                      forward_config(cfg, val_fraction=0.0), [task.seeds[m] for m in won],
+        sub = train_alice_cov_forward([task.demos[open_[j]] for j in won], task.env_id, task.space,
+                                      forward_config(cfg, val_fraction=0.0), [task.seeds[open_[j]] for j in won],
                                       env_kwargs=task.env_kwargs, progress=task.progress)
-        for j, m in enumerate(won):
-            final[m] = sub.policies[j]
-    for m, info in enumerate(res.info):
-        if m in won:
-            info.update({k: v for k, v in fwd.info[m].items() if k not in ("expert_queries", "env_steps")})
-            res.policies[m] = final[m]
+        for i, j in enumerate(won):
+            final[j] = sub.policies[i]
+    for j, m in enumerate(open_):
+        info = res.info[m]
+        if j in won:
+            info.update({k: v for k, v in fwd.info[j].items() if k not in ("expert_queries", "env_steps")})
+            res.policies[m] = final[j]
         res.policies[m].info.update(info)
     return res
 
