@@ -34,7 +34,9 @@ CASES = [
     ("alice-cov", {"variant": "forward", "episodes": 3, "steps_per_t": 5, "horizon": 30}),
     ("alice-cov", {**SMALL["alice-cov"], "alpha_grid": [0.0, 0.5, 1.0]}),  # per-seed α selection, every candidate evaluated
     ("alice", {**SMALL["alice-cov"], "forward_candidate": False}),  # revision 3: the same α selection
-    ("alice", {**SMALL["alice-cov"],  # the recommended default (revision 4): the forward candidate
+    # the recommended default (revision 4): the forward candidate, trained on the seeds the coverage
+    # gate leaves open (here 0 and 3; 1, 2 and 4 are gated), so alone, pair and batch train different subsets
+    ("alice", {**SMALL["alice-cov"],
                "forward_options": {"episodes": 3, "steps_per_t": 5, "horizon": 30}}),
     ("alice-fail", SMALL["alice-fail"]),
     ("alice-fail", {"variant": "forward", "episodes": 3, "steps_per_t": 3}),
