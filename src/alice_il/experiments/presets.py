@@ -201,6 +201,21 @@ PRESETS: dict[str, dict[str, Any]] = {
         "seeds, 3k steps): HARD, BC 351 (score 0.08), coverage 0.00, ratio q99 7.8e7. Confirmed on seeds 1000-1004 "
         "(mujoco-presets-confirm): BC 512.0, DAgger 4414.9, Δ +3902.8 [+3760.4, +4021.1], 5 of 5 seeds.",
     },
+    "ant/goldilocks": {
+        "regime": "goldilocks",
+        "diagnose": "GOLDILOCKS, coverage 0.97",
+        "knobs": {"env": "alice_il/AntNoContact-v5", "hide": [19, 20, 21, 22, 23, 24, 25, 26], "noise": 0.3,
+                  "hidden": [512, 512]},
+        "description": "AntNoContact (Ant-v5 without the contact forces), the eight joint velocities (obs 19-26) hidden "
+        "from the learner (misspecified: the expert sees them), demonstrator with Gaussian action noise σ = 0.3 of the "
+        "half-range (labels stay the expert's intended actions), whose perturbed states cover where BC goes "
+        "(hopper/goldilocks' construction).",
+        "calibration": "2026-12-21, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
+        "episodes): expert 5241.9, BC 2837.8 (2766 / 3110 / 2300 / 2624 / 3390), DAgger (library default) 4169.9, Δ "
+        "+1332.0 [+795.3, +1973.4], 5 of 5 seeds, 42k queries; diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 2372 "
+        "(score 0.44), coverage 0.97, ratio q99 1.9e3. σ = 0.1 failed (BC 4116.2, DAgger +219.1 [-54.4, +535.3]); "
+        "the mask without noise is HARD (coverage 0.61). Not yet confirmed on seeds 1000-1004.",
+    },
     "ant/hard": {
         "regime": "hard",
         "diagnose": "HARD, coverage 0.00",
