@@ -228,7 +228,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "calibration": "2026-12-20, calibration seeds 0-4 (mujoco-preset-candidates): expert 5241.9, BC 2072.3 (2298 / "
         "2216 / 2636 / 2439 / 773), DAgger (library default) 5372.2, Δ +3300.0 [+2946.7, +4094.8], 5 of 5 seeds, 47k "
         "queries; diagnose (2026-12-21, 3 seeds, 3k steps): HARD, BC 2340 (score 0.43), held-out error 0.0003 vs "
-        "mismatch 0.64, coverage 0.00, ratio q99 3.2e4.",
+        "mismatch 0.64, coverage 0.00, ratio q99 3.2e4. Confirmed on seeds 1000-1004 (mujoco-presets-confirm, "
+        "2026-12-21): BC 2455.8, DAgger 5312.9, Δ +2857.1 [+2073.8, +3640.5], 5 of 5 seeds.",
     },
     "hopper/easy": {
         "regime": "easy",
