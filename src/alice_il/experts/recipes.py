@@ -254,7 +254,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "Walker2d-v5": {
         **_td3_mujoco("Walker2d-v3", 3_000_000, ""),
         "algo": "sbx_td3",
-        "hyperparams": {"learning_rate": 1e-3, "learning_starts": 10_000, "noise_type": "normal", "noise_std": 0.1},
+        "hyperparams": {**_td3_mujoco("Walker2d-v3", 0, "")["hyperparams"], "learning_rate": 1e-3},
         "source": "rl-baselines3-zoo hyperparams/td3.yml Walker2d-v3 (mujoco defaults; SB3's lr 1e-3), "
                   "net [400, 300] -> [128, 128], n_timesteps 1e6 -> 3e6",
     },
@@ -262,5 +262,5 @@ CANDIDATES: dict[str, dict[str, Any]] = {
 }
 
 #: The CrossQ Walker2d candidate (2026-12-17 to 12-20): stopped at 6e5 steps (shipped, 4,418.5), worse
-#: past it; its committed 6e5 resume checkpoint was replaced by the TD3 run's.
+#: past it; its committed 6e5 resume checkpoint is replaced when the TD3 run commits one.
 CROSSQ_WALKER2D = _crossq_mujoco("Walker2d-v4", 1_000_000, [256, 256], "")

@@ -133,11 +133,13 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovRes
     BC start, so its candidate would be thrown away), score it and the seed's iterative choice (both
     as fitted on the same 80%) by one procedure, and return the forward policy where its criterion
     is strictly better. Seeds train independently, so leaving the gated ones out changes no other seed."""
-    open_ = [m for m, info in enumerate(res.info) if not info["coverage_gate"]]
+    open_ = []
     for m, info in enumerate(res.info):
-        if m not in open_:
-            info.update({"candidate": "iterative", "candidate_criterion": cfg.candidate_criterion})
-            res.policies[m].info.update(info)
+        if not info["coverage_gate"]:
+            open_.append(m)
+            continue
+        info.update({"candidate": "iterative", "candidate_criterion": cfg.candidate_criterion})
+        res.policies[m].info.update(info)
     if not open_:
         return res
     fwd = train_alice_cov_forward([task.demos[m] for m in open_], task.env_id, task.space, forward_config(cfg),
