@@ -318,6 +318,29 @@ def test_sbx_recipes_resolve_and_need_the_train_extra(tmp_path, monkeypatch) -> 
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("algo", ["sbx_td3", "sbx_sac"])
+def test_sbx_td3_and_sac_actors_export(algo) -> None:
+    """SAC and TD3 keep the actor's parameters under flax's "params" key (CrossQ does not); the
+    exported actor still matches SBX's deterministic predict."""
+    pytest.importorskip("sbx")
+    from alice_il.experts import _sbx
+    from alice_il.experts.core import mlp_forward
+    from alice_il.experts.recipes import resolve_recipe
+
+    rec = resolve_recipe("Pendulum-v1", {
+        "algo": algo, "n_timesteps": 300,
+        "hyperparams": {"learning_starts": 100, "buffer_size": 1000},
+        "policy_kwargs": {"net_arch": [16, 16]},
+    })
+    model = _sbx.new_model("Pendulum-v1", rec, 0)
+    model.learn(300)
+    tensors, network, obs_norm = _sbx.export_policy(model)
+    obs = random_obs("Pendulum-v1", 64)
+    assert network["sizes"] == [3, 16, 16, 1]
+    assert _sbx.agreement(model, mlp_forward(tensors, network, obs_norm), obs)["max_abs_diff"] < 1e-4
+
+
+@pytest.mark.slow
 def test_sbx_checkpoint_round_trip_and_folded_export(tmp_path) -> None:
     """A pickle-free SBX checkpoint restores the learner exactly; the exported actor (CrossQ's
     batch renormalisation folded into its linear layers) matches SBX's deterministic predict."""

@@ -229,6 +229,8 @@ def export_policy(model: Any) -> tuple[dict[str, torch.Tensor], dict[str, Any], 
     affine map, which is folded (in float64) into the following linear layer."""
     policy = model.policy
     params = policy.actor_state.params
+    if set(params) == {"params"}:  # SAC and TD3 keep flax's variables dict; CrossQ the bare tree
+        params = params["params"]
     net_arch = list(policy.net_arch_pi if hasattr(policy, "net_arch_pi") else policy.net_arch)
     if getattr(policy, "activation_fn", None) is not None:
         import flax.linen as nn
