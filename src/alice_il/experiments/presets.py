@@ -214,7 +214,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "episodes): expert 5241.9, BC 2837.8 (2766 / 3110 / 2300 / 2624 / 3390), DAgger (library default) 4169.9, Δ "
         "+1332.0 [+795.3, +1973.4], 5 of 5 seeds, 42k queries; diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 2372 "
         "(score 0.44), coverage 0.97, ratio q99 1.9e3. σ = 0.1 failed (BC 4116.2, DAgger +219.1 [-54.4, +535.3]); "
-        "the mask without noise is HARD (coverage 0.61). Not yet confirmed on seeds 1000-1004.",
+        "the mask without noise is HARD (coverage 0.61). Confirmed on seeds 1000-1004 (mujoco-presets-confirm, "
+        "2026-12-21): expert 5334.2, BC 2446.4, DAgger 3668.2, Δ +1221.8 [+736.8, +1878.9], 5 of 5 seeds.",
     },
     "ant/hard": {
         "regime": "hard",
