@@ -163,6 +163,20 @@ PRESETS: dict[str, dict[str, Any]] = {
         "steps): GOLDILOCKS, BC score 0.165, held-out error 0.015 vs mismatch 0.048, coverage 0.96, ratio q99 26. "
         "New BC (2026-12-18, seeds 0-4): BC 800.8 ± 500.1, DAgger 4372.6 (+3571.8 [+2676.0, +4040.7], 5/5 seeds).",
     },
+    "halfcheetah/hard": {
+        "regime": "hard",
+        "diagnose": "HARD, coverage 0.00",
+        "knobs": {"env": "HalfCheetah-v5", "hide": [8, 9, 10, 11, 12, 13, 14, 15, 16], "noise": 0.0,
+                  "hidden": [512, 512], "demo_start_scale": 0.0},
+        "description": "halfcheetah/goldilocks' learner (all velocities, obs 8-16, hidden) on demonstrations that all "
+        "start from the mean reset state while the learner starts from the env's own initial distribution: one "
+        "path of demonstrations and a learner that cannot see the velocities (restricted starts alone leave BC at "
+        "the expert on HalfCheetah).",
+        "calibration": "2026-12-21, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
+        "episodes): expert 5431.4, BC -248.4 (-144 / -315 / -219 / -356 / -208), DAgger (library default) 3786.7, Δ "
+        "+4035.1 [+3389.7, +4918.1], 5 of 5 seeds, 50k queries; diagnose (3 seeds, 3k steps): HARD, BC -294.1 "
+        "(score -0.001), held-out error 0.0019 vs mismatch 0.99, coverage 0.00, ratio q99 266.",
+    },
     "hopper/goldilocks": {
         "regime": "goldilocks",
         "diagnose": "GOLDILOCKS, coverage 0.84",
