@@ -175,7 +175,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "calibration": "2026-12-21, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
         "episodes): expert 5431.4, BC -248.4 (-144 / -315 / -219 / -356 / -208), DAgger (library default) 3786.7, Δ "
         "+4035.1 [+3389.7, +4918.1], 5 of 5 seeds, 50k queries; diagnose (3 seeds, 3k steps): HARD, BC -294.1 "
-        "(score -0.001), held-out error 0.0019 vs mismatch 0.99, coverage 0.00, ratio q99 266.",
+        "(score -0.001), held-out error 0.0019 vs mismatch 0.99, coverage 0.00, ratio q99 266. Confirmed on seeds "
+        "1000-1004 (mujoco-presets-confirm, 2026-12-21): expert 5443.3, BC -246.6, DAgger 4377.3, Δ +4623.9 [+4375.5, "
+        "+4772.2], 5 of 5 seeds.",
     },
     "hopper/goldilocks": {
         "regime": "goldilocks",
