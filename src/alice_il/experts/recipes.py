@@ -250,7 +250,9 @@ PAPER_DQN: dict[str, Any] = {
 #: ``train_expert(env, recipe=CANDIDATES[env])``; ``RECIPES`` takes one over when it ships.
 CANDIDATES: dict[str, dict[str, Any]] = {
     # since 2026-12-21: SBX TD3 [128, 128] (288 env steps/s here against CrossQ's 78) for 3e6 steps,
-    # the budget at which TD3 reaches the paper's Walker2d return; the CrossQ run plateaued at 4.4-4.5k
+    # the budget at which TD3 reaches the paper's Walker2d return; the CrossQ run plateaued at 4.4-4.5k.
+    # Run to 1.1e6 on 2026-12-21: flat at 3.7-3.9k (no falls) from 5e5 on, below the shipped CrossQ;
+    # stopped, not shipped (docs/experts.md, "Live state")
     "Walker2d-v5": {
         **_td3_mujoco("Walker2d-v3", 3_000_000, ""),
         "algo": "sbx_td3",
