@@ -287,3 +287,14 @@ def test_workers_exit_when_bench_is_killed(tmp_path: Path) -> None:
     assert alive() == [], f"workers {alive()} outlived the killed bench"
     conn = sqlite3.connect(tmp_path / "data" / "results.sqlite")
     assert conn.execute("SELECT COUNT(*) FROM results").fetchone()[0] == 0
+
+
+def test_expert_training_code_is_in_no_row_digest() -> None:
+    """Training an expert (train.py, recipes.py, the SBX learners in _sbx.py) changes no row: a row
+    names its expert by the weights' digest, so editing the trainer must not invalidate the store."""
+    from alice_il.experiments.provenance import PACKAGE, algorithm_sources
+
+    for algo in (None, "bc", "alice-fail"):
+        used = {f.relative_to(PACKAGE).as_posix() for f in algorithm_sources(algo)}
+        assert not used & {"experts/train.py", "experts/recipes.py", "experts/_sbx.py"}
+        assert "experts/_sb3.py" in used  # SB3 .zip experts are loaded through it at row time

@@ -46,6 +46,7 @@ NOT_RESULT_AFFECTING = frozenset({
     "experiments/presets.py",
     "experts/train.py",
     "experts/recipes.py",
+    "experts/_sbx.py",  # SBX (JAX) expert training only; imported by train.py alone
 })
 
 #: The module that makes every row (its imports count for every algorithm).
