@@ -23,7 +23,8 @@ RETIRED: dict[str, str] = {
     "walker2d/goldilocks": "retired on 2026-12-20, the day it was made: calibrated on seeds 0-4 (BC 2543.2, DAgger "
     "4381.9, +1838.7 [+864.8, +2782.6]) but its confirmation on seeds 1000-1004 failed the rule (BC 3888.8, DAgger "
     "4310.8, +422.0 [-92.2, +996.4], docs/presets.md); its knobs were env = 'Walker2d-v5', hide = [], noise = 0.0, "
-    "hidden = [512, 512] (give them explicitly to run that task)",
+    "hidden = [512, 512] (give them explicitly to run that task); Walker2d's Goldilocks preset is now "
+    "walker2d/goldilocks-torso",
 }
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -204,6 +205,21 @@ PRESETS: dict[str, dict[str, Any]] = {
         "5 of 5 seeds, 47k queries); diagnose (3 seeds, 3k steps): HARD, BC 783 (score 0.22), coverage 0.31, ratio q99 "
         "1.1e10. Confirmed on seeds 1000-1004 (mujoco-presets-confirm): BC 845.2, DAgger 3370.8, Δ +2525.6 [+1936.0, "
         "+3128.8], 5 of 5 seeds.",
+    },
+    "walker2d/goldilocks-torso": {
+        "regime": "goldilocks",
+        "diagnose": "GOLDILOCKS, coverage 0.996",
+        "knobs": {"env": "Walker2d-v5", "hide": [8, 9, 10], "noise": 0.3, "hidden": [512, 512]},
+        "description": "The torso's three velocities (qvel[0:3], obs 8-10: forward, vertical, angular) hidden from "
+        "the learner (misspecified: the expert sees them; the six joint velocities stay visible), demonstrator with "
+        "Gaussian action noise σ = 0.3 of the half-range (labels stay the expert's intended actions), whose perturbed "
+        "states cover where BC goes (hopper/goldilocks' construction). It replaces the retired walker2d/goldilocks "
+        "(full observation), whose BC was bimodal over demonstration sets.",
+        "calibration": "2026-12-21, calibration seeds 0-4 (mujoco-preset-candidates; 25 demos, 3k steps, lr 1e-3, 50 "
+        "episodes): expert 4423.8, BC 839.4 (1013 / 832 / 850 / 878 / 624), DAgger (library default) 2282.6, Δ "
+        "+1443.3 [+1100.3, +1863.4], 5 of 5 seeds, 34k queries; diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 912 "
+        "(score 0.21), coverage 0.996, ratio q99 814. The mask without noise is HARD (coverage 0.29); the full "
+        "observation with noise 0.1 or 0.3 lets BC match the expert (seed 0: 4416 / 4489 against 4422).",
     },
     "walker2d/hard": {
         "regime": "hard",
