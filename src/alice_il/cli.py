@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 import typing
+from pathlib import Path
 from typing import Any
 
 
@@ -123,6 +124,13 @@ def _parser() -> argparse.ArgumentParser:
     rs.add_argument("--where", action="append", default=[], metavar="FIELD=VALUE",
                     help="keep rows whose FIELD equals VALUE (JSON-parsed: steps=1000, params.rounds=10, "
                          "preset=null); repeat to AND them")
+    rs_move = rs.add_mutually_exclusive_group()
+    rs_move.add_argument("--export", metavar="FILE", default=None,
+                         help="write the selected rows (--suite, --where) with their keys and suite labels as "
+                              "JSON Lines, to move them to another store or keep them across machines")
+    rs_move.add_argument("--import", dest="import_", metavar="FILE", default=None,
+                         help="add the rows of an --export file to this store (each key checked against its "
+                              "row's config, code and expert first; stored rows are never overwritten)")
 
     al = sub.add_parser("algos", help="list the algorithms (or describe the named ones, plug-ins too) with their params")
     al.add_argument("names", nargs="*", help="algorithm names or plug-in paths (default: every registered one)")
@@ -326,6 +334,23 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     return 0
 
 
+def _import_results(path: str) -> int:
+    from alice_il.experiments.config import ConfigError
+    from alice_il.experiments.store import import_rows, read_export
+    from alice_il.experiments.validate import open_store
+
+    if not Path(path).is_file():
+        raise ConfigError(f"--import {path}: no such file; give a file written by `alice-il results --export FILE`")
+    entries = read_export(path)  # every line checked before anything is written
+    store = open_store()
+    try:
+        new = import_rows(store, entries)
+    finally:
+        store.close()
+    print(f"imported {new} new rows of {len(entries)} from {path} into {store.path}", file=sys.stderr)
+    return 0
+
+
 def _cmd_results(a: argparse.Namespace) -> int:
     import csv
     import io
@@ -336,6 +361,8 @@ def _cmd_results(a: argparse.Namespace) -> int:
 
     check_data_dir()
     where = _kv(a.where, "--where")
+    if a.import_:
+        return _import_results(a.import_)
     store = open_store()
     try:
         if a.suite is not None:
@@ -343,15 +370,22 @@ def _cmd_results(a: argparse.Namespace) -> int:
             if a.suite not in suites:
                 raise ConfigError(f"--suite {a.suite!r}: no stored rows belong to it; suites in {store.path}: "
                                   f"{', '.join(suites) or 'none'}")
-        rows = store.rows(a.suite)
+        entries = store.entries(a.suite)
     finally:
         store.close()
+    rows = [row for _, row, _ in entries]
     flat = [flatten(r) for r in rows]
     known = {k for f in flat for k in f}
     for k in where:
         if flat and k not in known:
             raise ConfigError(f"--where {k}: no stored row has this field; fields: {', '.join(sorted(known))}")
     keep = [i for i, f in enumerate(flat) if all(matches(f.get(k), v) for k, v in where.items())]
+    if a.export:
+        from alice_il.experiments.store import export_rows
+
+        n = export_rows([entries[i] for i in keep], a.export)
+        print(f"exported {n} rows to {a.export}", file=sys.stderr)
+        return 0
     if a.json:
         print(json.dumps(json_ready([flat[i] for i in keep])))
     elif a.csv:

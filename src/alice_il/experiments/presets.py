@@ -219,7 +219,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "episodes): expert 4423.8, BC 839.4 (1013 / 832 / 850 / 878 / 624), DAgger (library default) 2282.6, Δ "
         "+1443.3 [+1100.3, +1863.4], 5 of 5 seeds, 34k queries; diagnose (3 seeds, 3k steps): GOLDILOCKS, BC 912 "
         "(score 0.21), coverage 0.996, ratio q99 814. The mask without noise is HARD (coverage 0.29); the full "
-        "observation with noise 0.1 or 0.3 lets BC match the expert (seed 0: 4416 / 4489 against 4422).",
+        "observation with noise 0.1 or 0.3 lets BC match the expert (seed 0: 4416 / 4489 against 4422). Confirmed on "
+        "seeds 1000-1004 (mujoco-presets-confirm, 2026-12-21): expert 4422.5, BC 971.9, DAgger 2327.8, Δ +1355.9 "
+        "[+664.2, +1817.7], 5 of 5 seeds.",
     },
     "walker2d/hard": {
         "regime": "hard",

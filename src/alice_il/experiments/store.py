@@ -149,6 +149,16 @@ class Store:
             return cols
         return pd.DataFrame(cols)
 
+    def entries(self, suite: str | None = None) -> list[tuple[str, dict[str, Any], list[str]]]:
+        """``(key, row, suites)`` of the stored rows (of ``suite``, or all), oldest first: what
+        ``export_rows`` writes."""
+        if suite is None:
+            cur = self.db.execute("SELECT key, row FROM results ORDER BY created")
+        else:
+            cur = self.db.execute("SELECT r.key, r.row FROM results r JOIN members m ON m.key = r.key "
+                                  "WHERE m.suite = ? ORDER BY r.created", (suite,))
+        return [(k, json.loads(row), self.suites_of(k)) for k, row in cur.fetchall()]
+
     def suites_of(self, key: str) -> list[str]:
         return [r[0] for r in self.db.execute("SELECT suite FROM members WHERE key = ? ORDER BY added", (key,))]
 
@@ -207,3 +217,53 @@ def _dead(pid: int, host: str, heartbeat: float, now: float) -> bool:
     except PermissionError:
         return False
     return False
+
+
+# -- moving rows between stores ------------------------------------------------------------------
+
+
+def export_rows(entries: list[tuple[str, dict[str, Any], list[str]]], path: str | Path) -> int:
+    """Write rows as JSON Lines (``{"key", "suites", "row"}`` per line), atomically; returns the
+    count. The file is plain JSON: importing it runs no code."""
+    from alice_il.utils import atomic_write_text
+
+    lines = [json.dumps({"key": k, "suites": suites, "row": json_ready(row)}, sort_keys=True)
+             for k, row, suites in entries]
+    atomic_write_text(path, "".join(line + "\n" for line in lines))
+    return len(lines)
+
+
+def read_export(path: str | Path) -> list[tuple[str, dict[str, Any], list[str]]]:
+    """Parse and check an ``export_rows`` file before anything is written: each line's key must be
+    the key its row's config, code digest, expert digest and plug-in digests give (``runner.row_key``),
+    so an imported row is found only by the config, code and expert that made it."""
+    from alice_il.experiments.runner import row_key
+
+    out = []
+    for i, line in enumerate(Path(path).read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            e = json.loads(line)
+            key, row, suites = e["key"], e["row"], list(e.get("suites", []))
+            want = row_key(row["config"], row["code_digest"], row.get("expert_digest"), row.get("plugins"))
+        except (ValueError, KeyError, TypeError) as err:
+            raise ConfigError(f"{path}:{i}: not a row of `alice-il results --export` ({type(err).__name__}: {err}); "
+                              f"re-export it with `alice-il results --export FILE`") from None
+        if key != want:
+            raise ConfigError(f"{path}:{i}: key {key} does not match its row (config, code_digest and expert_digest "
+                              f"give {want}): the row was edited or made by another alice-il; re-export it")
+        out.append((key, row, suites))
+    return out
+
+
+def import_rows(store: Store, entries: list[tuple[str, dict[str, Any], list[str]]]) -> int:
+    """Add checked ``read_export`` entries to ``store`` (existing keys are kept and only gain their
+    suite labels); returns how many rows were new."""
+    from alice_il.experiments.runner import config_key
+
+    new = sum(not store.has(k) for k, _, _ in entries)
+    store.put_many([(k, config_key(row["config"]), row["config"], row) for k, row, _ in entries], None)
+    for suite in sorted({su for _, _, suites in entries for su in suites}):
+        store.add_member([k for k, _, suites in entries if suite in suites], suite)
+    return new
