@@ -67,3 +67,15 @@ def test_an_edited_row_is_refused_before_anything_is_written(tmp_path, capsys, m
     assert "rows.jsonl:1: not a row of `alice-il results --export`" in capsys.readouterr().err
     assert cli.main(["results", "--import", str(tmp_path / "missing.jsonl")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_the_committed_resume_files_are_valid_exports():
+    """Every file under resume/ imports: each line's key is the key its row gives."""
+    from pathlib import Path
+
+    from alice_il.experiments.store import read_export
+
+    files = sorted((Path(__file__).parent.parent / "resume").glob("*.jsonl"))
+    for f in files:
+        entries = read_export(f)
+        assert entries and all(row["config"]["seed"] == row["seed"] for _, row, _ in entries), f
