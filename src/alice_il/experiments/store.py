@@ -157,7 +157,11 @@ class Store:
         else:
             cur = self.db.execute("SELECT r.key, r.row FROM results r JOIN members m ON m.key = r.key "
                                   "WHERE m.suite = ? ORDER BY r.created", (suite,))
-        return [(k, json.loads(row), self.suites_of(k)) for k, row in cur.fetchall()]
+        found = cur.fetchall()
+        labels: dict[str, list[str]] = {}
+        for k, su in self.db.execute("SELECT key, suite FROM members ORDER BY added"):  # one query, not one per row
+            labels.setdefault(k, []).append(su)
+        return [(k, json.loads(row), labels.get(k, [])) for k, row in found]
 
     def suites_of(self, key: str) -> list[str]:
         return [r[0] for r in self.db.execute("SELECT suite FROM members WHERE key = ? ORDER BY added", (key,))]
