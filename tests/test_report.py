@@ -322,3 +322,23 @@ def test_continuous_rows_report_the_action_distance_beside_the_mismatch(tmp_path
     assert "action_distance" in (tmp_path / "r.csv").read_text().splitlines()[0]
     discrete = report.markdown([mk("bc", s, 100.0) for s in range(5)], "t")
     assert "action distance" not in discrete
+
+
+def test_the_iterates_table_follows_an_iterative_method_from_its_start_to_the_returned_policy() -> None:
+    rows = [mk("bc", s, 300.0 + s) for s in range(3)]
+    its = ([100.0, 200.0, 300.0], [150.0, 120.0, 110.0], [200.0, 250.0, 210.0])
+    for s, (curve, sel) in enumerate(zip(its, (2, 0, 2))):
+        rows.append(mk("alice-cov", s, 250.0 + s, info={"iterate_returns": list(curve), "selected_iterate": sel}))
+    rows.append(mk("alice", 0, 400.0, info={"iterate_returns": [100.0, 90.0], "selected_iterate": 0, "candidate": "forward"}))
+    rows.append(mk("alice", 1, 410.0, info={"iterate_returns": [100.0, 190.0], "selected_iterate": 1,
+                                            "candidate": "iterative"}))
+    md = report.markdown(rows, "t")
+    cells = {r[3]: r for r in table_rows(md, "## Iterates")}
+    assert "bc" not in cells  # BC records no iterates
+    cov = cells["alice-cov"]
+    # seeds 3, BC 301, start mean(100, 150, 200), mean of the per-seed iterate means, mean of the best iterates,
+    # returned 251; the start beat the later iterates on seed 1 only; selection returned the start once, the best twice
+    assert cov[4:] == ["3", "301.0", "150.0", "182.2", "233.3", "251.0", "1/3", "1/3", "2/3"]
+    # alice's forward win (seed 0) is not an iterate: left out of the selection counts
+    assert cells["alice"][-2:] == ["0/1", "1/1"]
+    assert "## Iterates" not in report.markdown([mk("bc", s, 300.0) for s in range(3)], "t")

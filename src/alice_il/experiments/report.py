@@ -642,6 +642,7 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
     out += pivot(an)
     out += _comparisons(an)
     out += _gaps(an)
+    out += _iterates(an)
     out += _aggregates(an)
     out += _plots_section(an)
     return "\n".join(out) + "\n"
@@ -809,6 +810,53 @@ def _gaps(an: Analysis) -> list[str]:
     if notes:
         out += [""] + [f"* {n}" for n in notes]
     return out
+
+
+def _iterate_stats(g: Group) -> dict[str, Any] | None:
+    """Seed means of an iterative configuration's ``iterate_returns`` (its own training roll-outs):
+    the start (iterate 0), the mean over iterates, the best iterate; and how often the selection
+    returned the start or the best-returning iterate. None without ``iterate_returns``."""
+    lists = [(r, [float(x) for x in r["iterate_returns"] if x is not None]) for r in g.rows
+             if isinstance(r.get("iterate_returns"), list) and r["iterate_returns"]]
+    lists = [(r, v) for r, v in lists if v]
+    if not lists:
+        return None
+    sel = [(int(r["selected_iterate"]), v) for r, v in lists
+           if isinstance(r.get("selected_iterate"), int) and 0 <= r["selected_iterate"] < len(v)
+           and r.get("candidate") != "forward"]  # alice's forward candidate is not one of the iterates
+    return {"n": len(lists), "start": float(np.mean([v[0] for _, v in lists])),
+            "mean": float(np.mean([np.mean(v) for _, v in lists])), "best": float(np.mean([max(v) for _, v in lists])),
+            "below_start": sum(v[0] > np.mean(v[1:]) for _, v in lists if len(v) > 1),
+            "sel_start": sum(s == 0 for s, _ in sel), "sel_best": sum(v[s] >= max(v) for s, v in sel), "n_sel": len(sel)}
+
+
+def _iterates(an: Analysis) -> list[str]:
+    """Per iterative configuration: where its iterates went from its start, beside BC and the returned policy."""
+    lines = []
+    for scope in an.scopes():
+        base = _baseline(scope)
+        for g in scope:
+            st = _iterate_stats(g)
+            if st is None:
+                continue
+            sel = (f"{st['sel_start']}/{st['n_sel']}", f"{st['sel_best']}/{st['n_sel']}") if st["n_sel"] else ("—", "—")
+            lines.append("| " + " | ".join([
+                *an.labels(g), str(st["n"]), _fmt(_nanmean(base.vals("return_mean"))) if base else "—",
+                _fmt(st["start"]), _fmt(st["mean"]), _fmt(st["best"]), _fmt(_nanmean(g.vals("return_mean"))),
+                f"{st['below_start']}/{st['n']}", *sel]) + " |")
+    if not lines:
+        return []
+    return (["", "## Iterates: from the start to the returned policy", "",
+             "*For each configuration whose rows record `iterate_returns` (the roll-out return of each iterate on the "
+             "algorithm's own training roll-outs; iterate 0 = its start): the seed means of the start, of the mean over "
+             "iterates and of the best iterate; beside them BC's and the configuration's evaluation return (a different, "
+             "larger sample: compare the two kinds of column with care). Later iterates below the start: seeds on which "
+             "the start beat the mean of the later iterates. Returned the start / the best: seeds on which the selection "
+             "returned iterate 0 / an iterate with the highest roll-out return (seeds whose returned policy is not an "
+             "iterate, `alice`'s forward candidate, are left out of these two counts).*", ""]
+            + an.header("seeds", "BC (evaluation)", "start (iterate 0)", "mean over iterates", "best iterate",
+                        "returned (evaluation)", "later iterates below the start", "returned the start",
+                        "returned the best") + lines)
 
 
 def _aggregates(an: Analysis) -> list[str]:
