@@ -341,4 +341,5 @@ def test_the_iterates_table_follows_an_iterative_method_from_its_start_to_the_re
     assert cov[4:] == ["3", "301.0", "150.0", "182.2", "233.3", "251.0", "1/3", "1/3", "2/3"]
     # alice's forward win (seed 0) is not an iterate: left out of the selection counts
     assert cells["alice"][-2:] == ["0/1", "1/1"]
+    assert cells["alice"][5] == "300.5"  # BC on alice's seeds 0 and 1 only
     assert "## Iterates" not in report.markdown([mk("bc", s, 300.0) for s in range(3)], "t")

@@ -816,9 +816,8 @@ def _iterate_stats(g: Group) -> dict[str, Any] | None:
     """Seed means of an iterative configuration's ``iterate_returns`` (its own training roll-outs):
     the start (iterate 0), the mean over iterates, the best iterate; and how often the selection
     returned the start or the best-returning iterate. None without ``iterate_returns``."""
-    lists = [(r, [float(x) for x in r["iterate_returns"] if x is not None]) for r in g.rows
-             if isinstance(r.get("iterate_returns"), list) and r["iterate_returns"]]
-    lists = [(r, v) for r, v in lists if v]
+    lists = [(r, v) for r in g.rows if isinstance(r.get("iterate_returns"), list)
+             for v in [[float(x) for x in r["iterate_returns"] if x is not None]] if v]
     if not lists:
         return None
     sel = [(int(r["selected_iterate"]), v) for r, v in lists
@@ -840,8 +839,10 @@ def _iterates(an: Analysis) -> list[str]:
             if st is None:
                 continue
             sel = (f"{st['sel_start']}/{st['n_sel']}", f"{st['sel_best']}/{st['n_sel']}") if st["n_sel"] else ("—", "—")
+            bc = base.by_seed("return_mean") if base else {}
+            bc_common = [bc[s] for s in g.seeds if s in bc]  # BC on this configuration's seeds, as the paired table
             lines.append("| " + " | ".join([
-                *an.labels(g), str(st["n"]), _fmt(_nanmean(base.vals("return_mean"))) if base else "—",
+                *an.labels(g), str(st["n"]), _fmt(float(np.mean(bc_common))) if bc_common else "—",
                 _fmt(st["start"]), _fmt(st["mean"]), _fmt(st["best"]), _fmt(_nanmean(g.vals("return_mean"))),
                 f"{st['below_start']}/{st['n']}", *sel]) + " |")
     if not lines:
@@ -849,7 +850,8 @@ def _iterates(an: Analysis) -> list[str]:
     return (["", "## Iterates: from the start to the returned policy", "",
              "*For each configuration whose rows record `iterate_returns` (the roll-out return of each iterate on the "
              "algorithm's own training roll-outs; iterate 0 = its start): the seed means of the start, of the mean over "
-             "iterates and of the best iterate; beside them BC's and the configuration's evaluation return (a different, "
+             "iterates and of the best iterate; beside them BC's (on the configuration's seeds) and the configuration's "
+             "evaluation return (a different, "
              "larger sample: compare the two kinds of column with care). Later iterates below the start: seeds on which "
              "the start beat the mean of the later iterates. Returned the start / the best: seeds on which the selection "
              "returned iterate 0 / an iterate with the highest roll-out return (seeds whose returned policy is not an "
