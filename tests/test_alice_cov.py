@@ -437,11 +437,13 @@ def test_alice_trains_no_forward_candidate_where_the_coverage_gate_fired():
         assert (a["return_mean"], a["mismatch"], a["env_steps"]) == (b["return_mean"], b["mismatch"], b["env_steps"])
 
 
-@pytest.mark.parametrize("criterion", ["error", "coverage_t"])
+@pytest.mark.parametrize("criterion", ["error", "coverage_t", "coverage_h"])
 def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert, criterion):
     """Revision 4's forward candidate: every seed's row records both candidates' scores; a seed the
     iterative choice keeps is the revision-3 row bit for bit, a seed the forward policy wins returns
-    a time-indexed policy; bad forward options fail before any work."""
+    a time-indexed policy; bad forward options fail before any work. The scripted expert's
+    demonstrations all last the 30-step horizon, so ``coverage_h`` is ``coverage_t`` scaled by the
+    share of those steps the candidate's roll-outs stayed alive."""
     from dataclasses import replace
 
     from alice_il.experiments import runner
@@ -458,11 +460,15 @@ def test_alice_forward_candidate_replaces_only_the_seeds_it_wins(pd_expert, crit
         if b["coverage_gate"]:  # a gated seed trains no forward candidate (the next test)
             assert b["candidate"] == "iterative" and "forward_score" not in b
             continue
-        assert {"loss", "error", "loss_t", "error_t", "coverage", "coverage_t", "rollout_return"} == set(b["forward_score"])
+        assert {"loss", "error", "loss_t", "error_t", "coverage", "coverage_t", "coverage_h", "steps",
+                "rollout_return"} == set(b["forward_score"])
         assert "forward_return" in b
+        for score in (b["forward_score"], b["iterative_score"]):
+            assert 1 <= score["steps"] <= 30
+            assert score["coverage_h"] == pytest.approx(score["coverage_t"] * score["steps"] / 30)
         crit = b["candidate_criterion"]
         f, i = b["forward_score"][crit], b["iterative_score"][crit]
-        better = f > i if crit == "coverage_t" else f < i  # coverage: higher wins; a loss: lower wins
+        better = f > i if crit.startswith("coverage") else f < i  # coverage: higher wins; a loss: lower wins
         assert (better and not b["coverage_gate"]) == (b["candidate"] == "forward")
         if b["candidate"] == "iterative":
             assert (a["return_mean"], a["mismatch"], a["alpha_selected"]) == (b["return_mean"], b["mismatch"],

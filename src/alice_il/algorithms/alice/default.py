@@ -56,7 +56,8 @@ from alice_il.policies.heads import greedy
 from alice_il.policies.nonstationary import TimeIndexedPolicy
 from alice_il.types import Policy
 
-CRITERIA = ("error", "loss", "error_t", "loss_t", "coverage_t")
+CRITERIA = ("error", "loss", "error_t", "loss_t", "coverage_t", "coverage_h")
+COVERAGES = ("coverage_t", "coverage_h")  # higher wins; the other criteria: lower wins
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,9 @@ class AliceConfig(IterativeConfig):
     disagreement ("error") or base loss ("loss") on each candidate's own roll-out ratio, or the
     same with a time-aware ratio ("error_t", "loss_t"); or "coverage_t" (chosen on the calibration
     seeds, docs/alice-cov.md): the higher coverage of the candidate's roll-out (state, t / T) rows
-    by the demonstrations' support wins."""
+    by the demonstrations' support wins; or "coverage_h": the same count of covered rows over the
+    steps the expert always reached (an episode that ends before the seed's shortest demonstration
+    counts its missing steps as uncovered, so a candidate that falls early gains nothing by it)."""
 
     def check(self) -> None:
         from alice_il.types import check_choice
@@ -174,10 +177,10 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, res: CovResult) -> CovRes
 
 
 def _forward_wins(fw: dict[str, float], it: dict[str, float], cfg: AliceConfig) -> bool:
-    """Coverage ("coverage_t"): the forward candidate's is strictly higher; a loss or error: strictly
-    lower (NaN never wins)."""
+    """A coverage ("coverage_t", "coverage_h"): the forward candidate's is strictly higher; a loss or
+    error: strictly lower (NaN never wins)."""
     c = cfg.candidate_criterion
-    return bool(fw[c] > it[c]) if c == "coverage_t" else bool(fw[c] < it[c])
+    return bool(fw[c] > it[c]) if c in COVERAGES else bool(fw[c] < it[c])
 
 
 class _Scorer:
@@ -189,7 +192,11 @@ class _Scorer:
     loss depends on (s, t)), with the iterative criterion's clip and self-normalisation; and the
     coverage of the roll-out states by the demonstrations' support (``coverage``, and on (s, t / T)
     rows ``coverage_t``) — importance weights on expert rows cannot see states the expert never
-    visited, the coverage can."""
+    visited, the coverage can. ``coverage_h`` counts the covered (s, t / T) rows over
+    Σ_episodes max(length, L), L the seed's shortest demonstration: steps an episode did not reach
+    although every demonstration did are uncovered (``coverage_t`` ignores them, so it favours a
+    candidate that falls early, where the states are the best covered); ``steps`` is the roll-outs'
+    mean length."""
 
     def __init__(self, task: TrainInputs, cfg: AliceConfig) -> None:
         self.task, self.cfg = task, cfg
@@ -215,7 +222,9 @@ class _Scorer:
             err[at] = action_errors(np.asarray(acts), np.asarray(pool.Y[v[at]]), task.space)[0]
         lo, ls, lt = trajectory_rows(trajs)
         mine = np.flatnonzero(rows.member == m)
-        out = {"rollout_return": float(np.mean([tr.ret for tr in trajs]))}
+        lengths = np.array([len(tr) for tr in trajs])
+        reach = min(len(tr) for tr in task.demos[m])
+        out = {"rollout_return": float(np.mean([tr.ret for tr in trajs])), "steps": float(lengths.mean())}
         for th, sfx in ((None, ""), (rows.horizon, "_t")):
             lx, ex = ratio_inputs(lo, ls, lt, cfg, self.pcfg, task.space, time_horizon=th), self.ex[th]
             _, ratio, _ = cov_weights(lx, ex[mine], replace(cfg, alpha=1.0),
@@ -227,5 +236,6 @@ class _Scorer:
             out["loss" + sfx] = float((loss * w).sum() / w.sum()) if ok else math.nan
             out["error" + sfx] = float((err * w).sum() / w.sum()) if ok else math.nan
             out["coverage" + sfx] = coverage(lx, ex[pool.train_idx[m]], ex[v]) if len(v) else math.nan
+        out["coverage_h"] = out["coverage_t"] * lengths.sum() / np.maximum(lengths, reach).sum()
         return out
 
