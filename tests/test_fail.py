@@ -19,7 +19,7 @@ from alice_il.algorithms.alice.fail_loss import (
     per_state_payoff,
     pooled_payoff,
 )
-from alice_il.algorithms.alice.fail_rows import choose_iterate, fit_fail, pad, sample_actions
+from alice_il.algorithms.alice.fail_rows import choose_iterate, fit_fail, gaussian_head, pad, sample_actions
 from alice_il.algorithms.alice.mmd import (
     make_feature_map,
     median_heuristic,
@@ -577,6 +577,46 @@ def test_continuous_actions_through_the_runner():
                     params={"iterations": 1, "steps": 10, "episodes": 2, "kernel_input": "obs", "action_samples": 4})
     for r in run_cell(cfg, [0], store=None, progress=False):
         assert r["expert_queries"] == 0 and np.isfinite(r["loss"]) and np.isfinite(r["init_return"])
+
+
+def test_continuous_fail_starts_from_the_library_bc_acting_bit_for_bit():
+    """Continuous actions: FAIL's ``start = "bc"`` is the library's BC row's policy given a
+    Gaussian head, so its evaluation (``init_return``) is BC's row (to float rounding: the wider
+    last layer changes the matmul's blocking), and with no refits the returned policy is BC; the
+    NLL-fitted start (``start = "nll"``) is another policy."""
+    from dataclasses import replace
+
+    from alice_il.experiments.runner import run_cell
+
+    base = RunConfig(env="Pendulum-v1", algo="bc", demos=3, steps=150, eval_episodes=3, heldout=0, max_steps=40)
+    fail = replace(base, algo="alice-fail", params={"iterations": 0, "episodes": 2, "kernel_input": "obs", "start": "bc"})
+    bc, = run_cell(base, [3], store=None, progress=False)
+    start, = run_cell(fail, [3], store=None, progress=False)
+    for key in ("init_return", "return_mean"):
+        assert start[key] == pytest.approx(bc["return_mean"], rel=1e-3)
+    assert start["init_mismatch"] == pytest.approx(bc["mismatch"], abs=0.01)
+    nll, = run_cell(replace(fail, params={**fail.params, "start": "nll"}), [3], store=None, progress=False)
+    assert nll["init_return"] != bc["return_mean"]  # another policy (on Pendulum it can score alike)
+
+
+def test_gaussian_head_keeps_the_mean_and_sets_the_residual_std():
+    from dataclasses import replace
+
+    from alice_il.algorithms.bc import train_bc
+    from alice_il.policies.heads import decode
+
+    sp = space_of(make("Pendulum-v1"))
+    trajs = rollout("Pendulum-v1", RandomPolicy(sp, seed=0), 2, seed=5, max_steps=25)
+    det = BCConfig(policy=PolicyConfig(head="deterministic", hidden=(16,)))
+    p, = train_bc([trajs], sp, replace(det, fit=replace(det.fit, steps=50)), [0], progress=False).policies
+    g = gaussian_head(p, trajs, PolicyConfig(head="gaussian", hidden=(16,)).resolved(sp))
+    tx = flatten(trajs)
+    assert np.allclose(g.act(tx.obs, tx.prev_acts), p.act(tx.obs, tx.prev_acts), rtol=0, atol=1e-6)
+    x = torch.from_numpy(((tx.obs - p.mean) / p.std).astype(np.float32))
+    with torch.no_grad():
+        _, log_std = decode(g.model.member_forward(0, x), g.cfg, sp)
+    rms = np.sqrt(np.mean((p.act(tx.obs, tx.prev_acts) - tx.labels) ** 2, axis=0)) / ((sp.high - sp.low) / 2)
+    assert log_std is not None and np.allclose(log_std.numpy(), np.log(rms), atol=1e-5)
 
 
 def test_runner_rejects_unknown_params():

@@ -73,6 +73,7 @@ OBJECTIVES = ("mmd", "mmd2")
 ADVERSARIES = ("state", "state-action")
 KERNEL_INPUTS = ("state", "obs")
 FAIL_SELECTIONS = ("mmd", "mmd-guarded", "last")
+STARTS = ("bc", "nll")
 
 
 @dataclass(frozen=True)
@@ -132,6 +133,12 @@ class FAILConfig:
     evidence is clear) | last. None: mmd for discrete actions, mmd-guarded for continuous ones."""
     guard_level: float = 0.95
     """mmd-guarded: the share of bootstrap resamples in which an iterate must beat the start."""
+    start: str = "nll"
+    """Continuous actions, the BC start FAIL refits (it needs π(a|s)): nll (a Gaussian head fitted by
+    NLL: its mean can fit the expert's actions worse than BC's, e.g. 2.5 times BC's action distance
+    on Hopper, docs/alice-fail.md) | bc (the library's BC, MSE head, given a Gaussian head of the
+    same mean and a constant std per action dimension, its residual on the demonstrations:
+    iterate 0 acts as BC does, to float rounding)."""
     bc: BCConfig = field(default_factory=BCConfig)
     """The learner class and the BC start's optimisation settings (set by the caller)."""
 
@@ -140,7 +147,7 @@ class FAILConfig:
 
         for name, value, allowed in (("variant", self.variant, VARIANTS), ("objective", self.objective, OBJECTIVES),
                                      ("features", self.features, FEATURES), ("kernel_input", self.kernel_input, KERNEL_INPUTS),
-                                     ("adversary", self.adversary, ADVERSARIES)):
+                                     ("adversary", self.adversary, ADVERSARIES), ("start", self.start, STARTS)):
             check_choice(name, value, allowed)
         if self.selection is not None:
             check_choice("selection", self.selection, FAIL_SELECTIONS)

@@ -60,7 +60,7 @@ from alice_il.policies import (
     imitation_loss,
     new_policies,
 )
-from alice_il.policies.heads import greedy, sample
+from alice_il.policies.heads import LOG_STD_RANGE, greedy, sample
 from alice_il.policies.nonstationary import TimeIndexedPolicy
 from alice_il.types import Trajectory, flatten
 
@@ -406,7 +406,9 @@ def run_members(driver: Driver, algo: str, demo_sets: Sequence[list[Trajectory]]
 
 def bc_start(demo_sets: Sequence[list[Trajectory]], space: Space, cfg: FAILConfig, seeds: Sequence[int],
              init: Sequence[LearnerPolicy] | None, progress: bool, algo: str) -> tuple[list[LearnerPolicy], PolicyConfig]:
-    """Checks, and the BC start (head forced to Gaussian for continuous actions: FAIL needs π(a|s))."""
+    """Checks, and the BC start. FAIL needs π(a|s): for continuous actions the start is a Gaussian head
+    fitted by NLL (``start = "nll"``) or the library's BC (MSE head) given a Gaussian head with its
+    mean (``start = "bc"``, ``gaussian_head``)."""
     cfg.check()
     for trajs in demo_sets:
         require_states(trajs, algo)
@@ -414,11 +416,39 @@ def bc_start(demo_sets: Sequence[list[Trajectory]], space: Space, cfg: FAILConfi
     if space.discrete != (pcfg.head == "categorical") or (not space.discrete and pcfg.head != "gaussian"):
         raise ValueError(f"{algo} needs a stochastic policy: head must be 'gaussian' for continuous actions "
                          f"(got {pcfg.head!r}); the runner sets it when head is 'auto'")
-    if init is None:
+    if init is None and cfg.start == "bc" and not space.discrete:
+        det = replace(cfg.bc, policy=replace(cfg.bc.policy, head="deterministic"))
+        init = [gaussian_head(p, trajs, pcfg) for p, trajs in
+                zip(train_bc(demo_sets, space, det, seeds, progress=progress).policies, demo_sets)]
+    elif init is None:
         init = train_bc(demo_sets, space, cfg.bc, seeds, progress=progress).policies
     if len(init) != len(seeds):
         raise ValueError(f"got {len(init)} initial policies for {len(seeds)} seeds")
     return list(init), pcfg
+
+
+def gaussian_head(p: LearnerPolicy, trajs: list[Trajectory], pcfg: PolicyConfig) -> LearnerPolicy:
+    """A deterministic (MSE) policy ``p`` as a Gaussian one (``pcfg``, head "gaussian") with the same
+    mean: the log-std outputs are a constant per action dimension (zero weights), the log of the
+    root-mean-square residual of ``p``'s action on its demonstrations ``trajs`` in half-ranges of the
+    action bounds, clamped to the head's log-std range. It acts (its mean) as ``p`` does, to float
+    rounding (the wider last layer can change the matmul's blocking by an ulp)."""
+    assert p.cfg.head == "deterministic" and p.space.low is not None and p.space.high is not None
+    tx = flatten(trajs, history=pcfg.history)
+    x = torch.from_numpy(member_features(tx.obs, tx.prev_acts, pcfg, p.space, p))
+    with torch.no_grad():
+        mean, _ = decode(p.model.member_forward(0, x), p.cfg, p.space)
+    scale = (p.space.high - p.space.low) / 2
+    rms = np.sqrt(np.mean((mean.numpy() - np.asarray(tx.labels)) ** 2, axis=0)) / scale
+    log_std = np.clip(np.log(np.maximum(rms, 1e-12)), *LOG_STD_RANGE)
+    state = p.model.member_state(0)
+    last = len(p.model.sizes) - 2
+    w, b = state[f"w{last}"], state[f"b{last}"]
+    state[f"w{last}"] = torch.cat([w, torch.zeros_like(w)], dim=1)
+    state[f"b{last}"] = torch.cat([b, torch.as_tensor(log_std, dtype=b.dtype).view(1, -1, 1)], dim=1)
+    sizes = [*p.model.sizes[:-1], 2 * p.model.sizes[-1]]
+    model = EnsembleMLP.from_members([state], sizes, pcfg.activation)
+    return LearnerPolicy(pcfg, p.space, p.mean, p.std, model, dict(p.info))
 
 
 def ensemble(policies: Sequence[LearnerPolicy]) -> EnsembleMLP:
