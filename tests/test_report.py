@@ -343,3 +343,25 @@ def test_the_iterates_table_follows_an_iterative_method_from_its_start_to_the_re
     assert cells["alice"][-2:] == ["0/1", "1/1"]
     assert cells["alice"][5] == "300.5"  # BC on alice's seeds 0 and 1 only
     assert "## Iterates" not in report.markdown([mk("bc", s, 300.0) for s in range(3)], "t")
+
+
+def test_the_candidates_table_scores_each_rule_by_its_picks_on_the_80_percent_fits() -> None:
+    def score(cov_t: float, cov_h: float, steps: float) -> dict[str, float]:
+        return {"coverage_t": cov_t, "coverage_h": cov_h, "steps": steps, "rollout_return": 0.0}
+
+    rows = [mk("bc", s, 300.0) for s in range(3)]
+    # seed 0: the forward policy falls early, so coverage_t prefers it and coverage_h does not
+    rows.append(mk("alice", 0, 500.0, info={"candidate": "forward", "alpha_selected": 0.5, "alpha_0.5_return": 900.0,
+                                            "forward_return": 400.0, "forward_score": score(0.7, 0.14, 200.0),
+                                            "iterative_score": score(0.5, 0.35, 700.0), "coverage_gate": False}))
+    # seed 1: both rules pick the α choice
+    rows.append(mk("alice", 1, 800.0, info={"candidate": "iterative", "alpha_selected": 0.0, "alpha_0_return": 800.0,
+                                            "forward_return": 600.0, "forward_score": score(0.4, 0.4, 1000.0),
+                                            "iterative_score": score(0.6, 0.6, 1000.0), "coverage_gate": False}))
+    rows.append(mk("alice", 2, 300.0, info={"candidate": "iterative", "coverage_gate": True}))  # gated: no candidates
+    md = report.markdown(rows, "t")
+    cells = next(r for r in table_rows(md, "## ALICE's candidates") if r[3] == "alice")
+    # open seeds 2, gated 1, forward chosen 1/2, α choice mean(900, 800), forward mean(400, 600);
+    # coverage_t picks forward once (returns 400, 800), coverage_h never (900, 800); the better of the two 850/2
+    assert cells[4:] == ["2", "1", "1/2", "850.0", "500.0", "1/2", "600.0", "0/2", "850.0", "850.0", "850.0", "600.0"]
+    assert "## ALICE's candidates" not in report.markdown([mk("bc", s, 300.0) for s in range(3)], "t")

@@ -643,6 +643,7 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
     out += _comparisons(an)
     out += _gaps(an)
     out += _iterates(an)
+    out += _candidates(an)
     out += _aggregates(an)
     out += _plots_section(an)
     return "\n".join(out) + "\n"
@@ -859,6 +860,62 @@ def _iterates(an: Analysis) -> list[str]:
             + an.header("seeds", "BC (evaluation)", "start (iterate 0)", "mean over iterates", "best iterate",
                         "returned (evaluation)", "later iterates below the start", "returned the start",
                         "returned the best") + lines)
+
+
+CANDIDATE_RULES = ("coverage_t", "coverage_h")
+
+
+def _candidate_seed(r: dict[str, Any]) -> dict[str, Any] | None:
+    """One ``alice`` row's candidate comparison (None where the gate fired or the row predates the
+    scores): the two candidates' 80%-fit evaluation returns, each rule's pick and the roll-out lengths."""
+    fw, it = r.get("forward_score"), r.get("iterative_score")
+    if not (isinstance(fw, dict) and isinstance(it, dict)):
+        return None
+    a = r.get("alpha_selected")
+    ret = {"forward": r.get("forward_return"), "iterative": r.get(f"alpha_{float(a):g}_return") if a is not None else None}
+    picks = {c: ("forward" if fw[c] > it[c] else "iterative") if c in fw and c in it else None for c in CANDIDATE_RULES}
+    return {"chosen": r.get("candidate"), "ret": ret, "picks": picks,
+            "steps": (fw.get("steps"), it.get("steps"))}
+
+
+def _candidates(an: Analysis) -> list[str]:
+    """``alice``'s candidate choice per configuration: the forward policy against the α choice."""
+    lines = []
+    for scope in an.scopes():
+        for g in scope:
+            seeds = [c for c in map(_candidate_seed, g.rows) if c is not None]
+            if not seeds:
+                continue
+            gated = sum(bool(r.get("coverage_gate")) for r in g.rows)
+
+            def mean_of(vals: list[Any]) -> str:
+                v = [float(x) for x in vals if x is not None]
+                return _fmt(float(np.mean(v))) if len(v) == len(vals) and v else "—"
+
+            cells = [str(len(seeds)), str(gated), f"{sum(c['chosen'] == 'forward' for c in seeds)}/{len(seeds)}",
+                     mean_of([c["ret"]["iterative"] for c in seeds]), mean_of([c["ret"]["forward"] for c in seeds])]
+            for rule in CANDIDATE_RULES:
+                picks = [c["picks"][rule] for c in seeds]
+                cells += (["—", "—"] if None in picks else
+                          [f"{picks.count('forward')}/{len(seeds)}", mean_of([c["ret"][k] for c, k in zip(seeds, picks)])])
+            both = [c["ret"] for c in seeds]
+            best = [max(b["forward"], b["iterative"]) if None not in b.values() else None for b in both]
+            cells += [mean_of(best), mean_of([c["steps"][1] for c in seeds]), mean_of([c["steps"][0] for c in seeds])]
+            lines.append("| " + " | ".join([*an.labels(g), *cells]) + " |")
+    if not lines:
+        return []
+    return (["", "## ALICE's candidates: the forward policy against the α choice", "",
+             "*For `alice` rows whose coverage gate left the seed open: the two candidates as fitted on 80% of the "
+             "demonstrations, the α choice (iterative) and ALICE-Cov forward, each evaluated (`alpha_<α>_return`, "
+             "`forward_return`; the returned policy is the chosen one refitted on all demonstrations). Per rule, how "
+             "often it picks the forward policy and the mean evaluation return of its picks: `coverage_t` (the "
+             "default: the candidate whose roll-out (state, t / T) rows are more often inside the demonstrations' "
+             "support) and `coverage_h` (the same covered rows counted over the steps every demonstration reached, so "
+             "falling early is not rewarded). The better of the two per seed is the ceiling of any rule; steps = mean "
+             "length of each candidate's scoring roll-outs.*", ""]
+            + an.header("open seeds", "gated", "forward chosen", "α choice (80%)", "forward (80%)",
+                        "coverage_t: forward", "coverage_t: return", "coverage_h: forward", "coverage_h: return",
+                        "better of the two", "steps (α choice)", "steps (forward)") + lines)
 
 
 def _aggregates(an: Analysis) -> list[str]:
