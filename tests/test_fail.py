@@ -581,9 +581,9 @@ def test_continuous_actions_through_the_runner():
 
 def test_continuous_fail_starts_from_the_library_bc_acting_bit_for_bit():
     """Continuous actions: FAIL's ``start = "bc"`` is the library's BC row's policy given a
-    Gaussian head, so its evaluation (``init_return``) is BC's row (to float rounding: the wider
-    last layer changes the matmul's blocking), and with no refits the returned policy is BC; the
-    NLL-fitted start (``start = "nll"``) is another policy."""
+    Gaussian head; where the selection keeps the start (here: no refits) the row returns and
+    evaluates the BC policy itself, so it is BC's row bit for bit; the NLL-fitted start
+    (``start = "nll"``) is another policy."""
     from dataclasses import replace
 
     from alice_il.experiments.runner import run_cell
@@ -592,9 +592,8 @@ def test_continuous_fail_starts_from_the_library_bc_acting_bit_for_bit():
     fail = replace(base, algo="alice-fail", params={"iterations": 0, "episodes": 2, "kernel_input": "obs", "start": "bc"})
     bc, = run_cell(base, [3], store=None, progress=False)
     start, = run_cell(fail, [3], store=None, progress=False)
-    for key in ("init_return", "return_mean"):
-        assert start[key] == pytest.approx(bc["return_mean"], rel=1e-3)
-    assert start["init_mismatch"] == pytest.approx(bc["mismatch"], abs=0.01)
+    assert start["init_return"] == start["return_mean"] == bc["return_mean"]
+    assert start["init_mismatch"] == start["mismatch"] == bc["mismatch"] and start["selected_iterate"] == 0
     nll, = run_cell(replace(fail, params={**fail.params, "start": "nll"}), [3], store=None, progress=False)
     assert nll["init_return"] != bc["return_mean"]  # another policy (on Pendulum it can score alike)
 

@@ -392,12 +392,14 @@ def run_members(driver: Driver, algo: str, demo_sets: Sequence[list[Trajectory]]
     """The BC start (or ``init``), then ``driver`` on all members at once — or one at a time with
     ``target_kl`` (see ``per_member``) — and the history as ``<algo>_metrics.csv`` under ``log_dir``."""
     seeds = [int(s) for s in seeds]
-    start, pcfg = bc_start(demo_sets, space, cfg, seeds, init, progress, algo)
+    start, pcfg, bc = bc_start(demo_sets, space, cfg, seeds, init, progress, algo)
     if cfg.target_kl > 0:
         res = per_member(lambda m: driver([demo_sets[m]], env_id, space, cfg, [seeds[m]], [start[m]], pcfg, env_kwargs,
                                           progress), len(seeds), start)
     else:
         res = driver(demo_sets, env_id, space, cfg, seeds, start, pcfg, env_kwargs, progress)
+    if bc is not None:
+        res = kept_as_bc(res, bc)
     if log_dir is not None and res.history:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
         _write_csv(Path(log_dir) / f"{algo.removeprefix('alice-').replace('-', '_')}_metrics.csv", res.history)
@@ -405,10 +407,11 @@ def run_members(driver: Driver, algo: str, demo_sets: Sequence[list[Trajectory]]
 
 
 def bc_start(demo_sets: Sequence[list[Trajectory]], space: Space, cfg: FAILConfig, seeds: Sequence[int],
-             init: Sequence[LearnerPolicy] | None, progress: bool, algo: str) -> tuple[list[LearnerPolicy], PolicyConfig]:
+             init: Sequence[LearnerPolicy] | None, progress: bool,
+             algo: str) -> tuple[list[LearnerPolicy], PolicyConfig, list[LearnerPolicy] | None]:
     """Checks, and the BC start. FAIL needs π(a|s): for continuous actions the start is a Gaussian head
     fitted by NLL (``start = "nll"``) or the library's BC (MSE head) given a Gaussian head with its
-    mean (``start = "bc"``, ``gaussian_head``)."""
+    mean (``start = "bc"``, ``gaussian_head``; the BC policies are returned too, else None)."""
     cfg.check()
     for trajs in demo_sets:
         require_states(trajs, algo)
@@ -416,15 +419,28 @@ def bc_start(demo_sets: Sequence[list[Trajectory]], space: Space, cfg: FAILConfi
     if space.discrete != (pcfg.head == "categorical") or (not space.discrete and pcfg.head != "gaussian"):
         raise ValueError(f"{algo} needs a stochastic policy: head must be 'gaussian' for continuous actions "
                          f"(got {pcfg.head!r}); the runner sets it when head is 'auto'")
+    bc = None
     if init is None and cfg.start == "bc" and not space.discrete:
         det = replace(cfg.bc, policy=replace(cfg.bc.policy, head="deterministic"))
-        init = [gaussian_head(p, trajs, pcfg) for p, trajs in
-                zip(train_bc(demo_sets, space, det, seeds, progress=progress).policies, demo_sets)]
+        bc = train_bc(demo_sets, space, det, seeds, progress=progress).policies
+        init = [gaussian_head(p, trajs, pcfg) for p, trajs in zip(bc, demo_sets)]
     elif init is None:
         init = train_bc(demo_sets, space, cfg.bc, seeds, progress=progress).policies
     if len(init) != len(seeds):
         raise ValueError(f"got {len(init)} initial policies for {len(seeds)} seeds")
-    return list(init), pcfg
+    return list(init), pcfg, bc
+
+
+def kept_as_bc(res: FAILResult, bc: Sequence[LearnerPolicy]) -> FAILResult:
+    """``start = "bc"``: a member whose selection kept the start (iterate 0) returns the library's BC
+    policy itself — its Gaussian copy acts the same only to float rounding, which a chaotic task's
+    returns can amplify — so such a row is BC's bit for bit; the start is evaluated as BC too."""
+    policies = list(res.policies)
+    for m, info in enumerate(res.info):
+        if info.get("selected_iterate") == 0:
+            bc[m].info.update(policies[m].info)
+            policies[m] = bc[m]
+    return FAILResult(policies, res.info, res.history, list(bc))
 
 
 def gaussian_head(p: LearnerPolicy, trajs: list[Trajectory], pcfg: PolicyConfig) -> LearnerPolicy:
