@@ -580,7 +580,7 @@ def test_continuous_actions_through_the_runner():
 
 
 def test_continuous_fail_starts_from_the_library_bc_acting_bit_for_bit():
-    """Continuous actions: FAIL's ``start = "bc"`` is the library's BC row's policy given a
+    """Continuous actions: FAIL's start (by default ``start = "bc"``) is the library's BC row's policy given a
     Gaussian head; where the selection keeps the start (here: no refits) the row returns and
     evaluates the BC policy itself, so it is BC's row bit for bit; the NLL-fitted start
     (``start = "nll"``) is another policy."""
@@ -589,7 +589,7 @@ def test_continuous_fail_starts_from_the_library_bc_acting_bit_for_bit():
     from alice_il.experiments.runner import run_cell
 
     base = RunConfig(env="Pendulum-v1", algo="bc", demos=3, steps=150, eval_episodes=3, heldout=0, max_steps=40)
-    fail = replace(base, algo="alice-fail", params={"iterations": 0, "episodes": 2, "kernel_input": "obs", "start": "bc"})
+    fail = replace(base, algo="alice-fail", params={"iterations": 0, "episodes": 2, "kernel_input": "obs"})
     bc, = run_cell(base, [3], store=None, progress=False)
     start, = run_cell(fail, [3], store=None, progress=False)
     assert start["init_return"] == start["return_mean"] == bc["return_mean"]

@@ -133,12 +133,13 @@ class FAILConfig:
     evidence is clear) | last. None: mmd for discrete actions, mmd-guarded for continuous ones."""
     guard_level: float = 0.95
     """mmd-guarded: the share of bootstrap resamples in which an iterate must beat the start."""
-    start: str = "nll"
-    """Continuous actions, the BC start FAIL refits (it needs π(a|s)): nll (a Gaussian head fitted by
-    NLL: its mean can fit the expert's actions worse than BC's, e.g. 2.5 times BC's action distance
-    on Hopper, docs/alice-fail.md) | bc (the library's BC, MSE head, given a Gaussian head of the
-    same mean and a constant std per action dimension, its residual on the demonstrations:
-    iterate 0 acts as BC does, to float rounding)."""
+    start: str = "bc"
+    """Continuous actions, the BC start FAIL refits (it needs π(a|s)): bc (the library's BC, MSE head,
+    given a Gaussian head of the same mean and a constant std per action dimension, its residual on
+    the demonstrations; a member that keeps its start returns that BC policy itself, so its row is
+    BC's) | nll (a Gaussian head fitted by NLL, the rule before 2026-12-21: its mean fits the
+    expert's actions worse, 2.5 times BC's action distance on Hopper). Chosen on calibration seeds
+    0-2 of three MuJoCo presets (docs/alice-fail.md, "The continuous start")."""
     bc: BCConfig = field(default_factory=BCConfig)
     """The learner class and the BC start's optimisation settings (set by the caller)."""
 

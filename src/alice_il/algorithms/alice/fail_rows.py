@@ -409,9 +409,9 @@ def run_members(driver: Driver, algo: str, demo_sets: Sequence[list[Trajectory]]
 def bc_start(demo_sets: Sequence[list[Trajectory]], space: Space, cfg: FAILConfig, seeds: Sequence[int],
              init: Sequence[LearnerPolicy] | None, progress: bool,
              algo: str) -> tuple[list[LearnerPolicy], PolicyConfig, list[LearnerPolicy] | None]:
-    """Checks, and the BC start. FAIL needs π(a|s): for continuous actions the start is a Gaussian head
-    fitted by NLL (``start = "nll"``) or the library's BC (MSE head) given a Gaussian head with its
-    mean (``start = "bc"``, ``gaussian_head``; the BC policies are returned too, else None)."""
+    """Checks, and the BC start. FAIL needs π(a|s): for continuous actions the start is by default the
+    library's BC (MSE head) given a Gaussian head with its mean (``start = "bc"``, ``gaussian_head``;
+    the BC policies are returned too, else None), or a Gaussian head fitted by NLL (``start = "nll"``)."""
     cfg.check()
     for trajs in demo_sets:
         require_states(trajs, algo)
