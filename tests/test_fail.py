@@ -596,6 +596,10 @@ def test_continuous_fail_starts_from_the_library_bc_acting_bit_for_bit():
     assert start["init_mismatch"] == start["mismatch"] == bc["mismatch"] and start["selected_iterate"] == 0
     nll, = run_cell(replace(fail, params={**fail.params, "start": "nll"}), [3], store=None, progress=False)
     assert nll["init_return"] != bc["return_mean"]  # another policy (on Pendulum it can score alike)
+    refit, = run_cell(replace(fail, params={**fail.params, "iterations": 1, "steps": 20, "selection": "last"}), [3],
+                      store=None, progress=False)
+    assert refit["selected_iterate"] == 1 and refit["init_return"] == bc["return_mean"]
+    assert refit["return_mean"] != bc["return_mean"]  # a refitted iterate is returned as itself
 
 
 def test_gaussian_head_keeps_the_mean_and_sets_the_residual_std():
