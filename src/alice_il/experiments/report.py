@@ -878,6 +878,11 @@ def _candidate_seed(r: dict[str, Any]) -> dict[str, Any] | None:
             "steps": (fw.get("steps"), it.get("steps"))}
 
 
+def _mean_of(vals: list[Any]) -> str:
+    """The mean of ``vals`` formatted, or "—" when any is missing."""
+    return "—" if not vals or any(x is None for x in vals) else _fmt(float(np.mean([float(x) for x in vals])))
+
+
 def _candidates(an: Analysis) -> list[str]:
     """``alice``'s candidate choice per configuration: the forward policy against the α choice."""
     lines = []
@@ -887,20 +892,15 @@ def _candidates(an: Analysis) -> list[str]:
             if not seeds:
                 continue
             gated = sum(bool(r.get("coverage_gate")) for r in g.rows)
-
-            def mean_of(vals: list[Any]) -> str:
-                v = [float(x) for x in vals if x is not None]
-                return _fmt(float(np.mean(v))) if len(v) == len(vals) and v else "—"
-
             cells = [str(len(seeds)), str(gated), f"{sum(c['chosen'] == 'forward' for c in seeds)}/{len(seeds)}",
-                     mean_of([c["ret"]["iterative"] for c in seeds]), mean_of([c["ret"]["forward"] for c in seeds])]
+                     _mean_of([c["ret"]["iterative"] for c in seeds]), _mean_of([c["ret"]["forward"] for c in seeds])]
             for rule in CANDIDATE_RULES:
                 picks = [c["picks"][rule] for c in seeds]
                 cells += (["—", "—"] if None in picks else
-                          [f"{picks.count('forward')}/{len(seeds)}", mean_of([c["ret"][k] for c, k in zip(seeds, picks)])])
+                          [f"{picks.count('forward')}/{len(seeds)}", _mean_of([c["ret"][k] for c, k in zip(seeds, picks)])])
             both = [c["ret"] for c in seeds]
             best = [max(b["forward"], b["iterative"]) if None not in b.values() else None for b in both]
-            cells += [mean_of(best), mean_of([c["steps"][1] for c in seeds]), mean_of([c["steps"][0] for c in seeds])]
+            cells += [_mean_of(best), _mean_of([c["steps"][1] for c in seeds]), _mean_of([c["steps"][0] for c in seeds])]
             lines.append("| " + " | ".join([*an.labels(g), *cells]) + " |")
     if not lines:
         return []
