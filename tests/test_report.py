@@ -226,6 +226,8 @@ def test_gap_closed_on_known_values() -> None:
     rows = {r[3]: r for r in table_rows(md, "Gap closed per configuration")}
     assert rows["alice-cov"][6] == "0.25" and rows["dagger"][6] == "0.50"  # measured against the marked DAgger
     assert "gap closed" in report.markdown(gap_rows(3), "few") and "t-delta ⚠" in report.markdown(gap_rows(3), "few")
+    one = table_rows(report.markdown(gap_rows(1), "one"), "Reference points per setting")
+    assert one[0][4] == "1" and one[0][5] == "— ‡"  # one common seed: counted, but no interval
 
 
 def test_a_plain_dagger_stays_its_settings_reference_when_another_setting_marks_one() -> None:

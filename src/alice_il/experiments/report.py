@@ -775,7 +775,7 @@ def _gaps(an: Analysis) -> list[str]:
         ref_methods += [d["method"] for d in (d_ret, d_mm) if d]
         labels = an.labels(ref)
         refs.append("| " + " | ".join([
-            *labels[:3], *labels[4:], f"{ref.label} ({why})", str(d_ret["n"] if d_ret else 0),
+            *labels[:3], *labels[4:], f"{ref.label} ({why})", str(len(common)),
             _diff_cell(d_ret, 1) + ("" if ok_ret else " ‡"), _diff_cell(d_mm, 4) + ("" if ok_mm else " ‡"),
             _fmt(rec, 2)]) + " |")
         for g in scope:
