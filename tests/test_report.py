@@ -89,6 +89,8 @@ def test_params_are_compared_by_key_and_fields_the_labels_tell_apart_get_no_colu
     assert [g.label for g in an.groups] == ["bc", "dagger[rounds=10]", "dagger[rounds=3]"]
     with_csv = report.csv_fields(rows)
     assert "params.rounds" in with_csv
+    # BC has no `rounds`: the header says so rather than list only the values set
+    assert "`params.rounds` ∈ {3, 10, unset}" in "\n".join(report.what_was_run(an))
 
 
 # -- the header --------------------------------------------------------------------------------------

@@ -539,10 +539,10 @@ def _reference(scope: list[Group]) -> tuple[Group | None, str]:
 
 def _range_text(an: Analysis, k: str, fmt: Callable[[Any], str]) -> str:
     vals = sorted({_h(g.config.get(k, _ABSENT)): g.config.get(k, _ABSENT) for g in an.groups}.values(), key=_sortable)
-    vals = [v for v in vals if v is not _ABSENT]
-    if not vals:
+    shown = [fmt(v) for v in vals if v is not _ABSENT] + (["unset"] if any(v is _ABSENT for v in vals) else [])
+    if shown == ["unset"]:
         return "—"
-    return fmt(vals[0]) if len(vals) == 1 else "{" + ", ".join(fmt(v) for v in vals) + "}"
+    return shown[0] if len(shown) == 1 else "{" + ", ".join(shown) + "}"
 
 
 def _int(v: Any) -> str:
