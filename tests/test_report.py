@@ -368,4 +368,10 @@ def test_the_candidates_table_scores_each_rule_by_its_picks_on_the_80_percent_fi
     # open seeds 2, gated 1, forward chosen 1/2, α choice mean(900, 800), forward mean(400, 600);
     # coverage_t picks forward once (returns 400, 800), coverage_h never (900, 800); the better of the two 850/2
     assert cells[4:] == ["2", "1", "1/2", "850.0", "500.0", "1/2", "600.0", "0/2", "850.0", "850.0", "850.0", "600.0"]
+    # the refit table: the chosen candidate was the better one at 80% on seed 1 only; chosen mean(400, 800),
+    # returned mean(500, 800); refit − 80%: +100 (forward, seed 0) and 0 (iterative, seed 1); α = 0 − BC on seed 1
+    refit = next(r for r in table_rows(md, "*The refit, on the same open seeds") if r[3] == "alice")
+    assert refit[4:8] == ["2", "1/2", "600.0", "650.0"]
+    assert refit[8].startswith("+50.0 [") and refit[8].endswith("(1/2)")
+    assert refit[9:] == ["+0.0 — (0/1)", "+100.0 — (1/1)", "+500.0 — (1/1)"]
     assert "## ALICE's candidates" not in report.markdown([mk("bc", s, 300.0) for s in range(3)], "t")

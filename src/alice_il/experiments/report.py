@@ -874,8 +874,8 @@ def _candidate_seed(r: dict[str, Any]) -> dict[str, Any] | None:
     a = r.get("alpha_selected")
     ret = {"forward": r.get("forward_return"), "iterative": r.get(f"alpha_{float(a):g}_return") if a is not None else None}
     picks = {c: ("forward" if fw[c] > it[c] else "iterative") if c in fw and c in it else None for c in CANDIDATE_RULES}
-    return {"chosen": r.get("candidate"), "ret": ret, "picks": picks,
-            "steps": (fw.get("steps"), it.get("steps"))}
+    return {"seed": int(r["seed"]), "chosen": r.get("candidate"), "ret": ret, "picks": picks,
+            "steps": (fw.get("steps"), it.get("steps")), "returned": r.get("return_mean"), "bc80": r.get("alpha_0_return")}
 
 
 def _mean_of(vals: list[Any]) -> str:
@@ -885,7 +885,7 @@ def _mean_of(vals: list[Any]) -> str:
 
 def _candidates(an: Analysis) -> list[str]:
     """``alice``'s candidate choice per configuration: the forward policy against the α choice."""
-    lines = []
+    lines, refit_lines = [], []
     for scope in an.scopes():
         for g in scope:
             seeds = [c for c in map(_candidate_seed, g.rows) if c is not None]
@@ -902,6 +902,7 @@ def _candidates(an: Analysis) -> list[str]:
             best = [max(b["forward"], b["iterative"]) if None not in b.values() else None for b in both]
             cells += [_mean_of(best), _mean_of([c["steps"][1] for c in seeds]), _mean_of([c["steps"][0] for c in seeds])]
             lines.append("| " + " | ".join([*an.labels(g), *cells]) + " |")
+            refit_lines.append(_refit_line(an, g, seeds, _baseline(scope)))
     if not lines:
         return []
     return (["", "## ALICE's candidates: the forward policy against the α choice", "",
@@ -915,7 +916,40 @@ def _candidates(an: Analysis) -> list[str]:
              "length of each candidate's scoring roll-outs.*", ""]
             + an.header("open seeds", "gated", "forward chosen", "α choice (80%)", "forward (80%)",
                         "coverage_t: forward", "coverage_t: return", "coverage_h: forward", "coverage_h: return",
-                        "better of the two", "steps (α choice)", "steps (forward)") + lines)
+                        "better of the two", "steps (α choice)", "steps (forward)") + lines
+            + ["", "*The refit, on the same open seeds: whether the chosen candidate was the one with the higher "
+               "80%-fit return; the chosen candidate's 80%-fit return and the returned policy's (the chosen one fitted "
+               "again on all demonstrations, evaluated on the same episodes); their paired difference, overall and by "
+               "the candidate chosen; and the α = 0 candidate's 80%-fit return (a BC on 80% of the trajectories with "
+               "its best-on-validation weights) against the setting's BC, on the seeds both have (n). Two fits of one "
+               "policy class differ by more than their data where a task is sensitive to the fit: read these as that "
+               "spread, not only as the refit's effect. Mean [95% CI, as in the paired comparison] (k/n above 0).*", ""]
+            + an.header("open seeds", "chosen = better at 80%", "chosen (80%)", "returned (evaluation)",
+                        "returned − chosen (80%)", "iterative chosen", "forward chosen", "α = 0 (80%) − BC")
+            + refit_lines)
+
+
+def _paired_cell(d: list[float]) -> str:
+    """Mean [95% CI] (k/n above 0) of paired differences; "—" without any."""
+    if not d:
+        return "—"
+    a = np.array(d, dtype=np.float64)
+    return f"{_fmt(float(a.mean()), 1, True)} {_ci_cell(interval(a), 1, True)} ({int((a > 0).sum())}/{len(a)})"
+
+
+def _refit_line(an: Analysis, g: Group, seeds: list[dict[str, Any]], base: Group | None) -> str:
+    """One configuration's refit row of the candidates section (see ``_candidates``)."""
+    full = [c for c in seeds if c["returned"] is not None and None not in c["ret"].values() and c["chosen"] in c["ret"]]
+    chosen = [float(c["ret"][c["chosen"]]) for c in full]
+    other = [float(c["ret"]["forward" if c["chosen"] == "iterative" else "iterative"]) for c in full]
+    diff = {k: [float(c["returned"]) - float(c["ret"][c["chosen"]]) for c in full if k in ("all", c["chosen"])]
+            for k in ("all", "iterative", "forward")}
+    bc = base.by_seed("return_mean") if base else {}
+    bc80 = [float(c["bc80"]) - bc[c["seed"]] for c in seeds if c["bc80"] is not None and c["seed"] in bc]
+    return "| " + " | ".join([
+        *an.labels(g), str(len(seeds)), f"{sum(a > b for a, b in zip(chosen, other))}/{len(full)}",
+        _mean_of(chosen), _mean_of([c["returned"] for c in full]), _paired_cell(diff["all"]),
+        _paired_cell(diff["iterative"]), _paired_cell(diff["forward"]), _paired_cell(bc80)]) + " |"
 
 
 def _aggregates(an: Analysis) -> list[str]:
