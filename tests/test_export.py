@@ -5,6 +5,8 @@ row's config, code and expert is refused before anything is written."""
 import json
 from dataclasses import replace
 
+import pytest
+
 from alice_il import cli
 from alice_il.algorithms import api
 from alice_il.experiments.store import Store, default_path
@@ -76,6 +78,8 @@ def test_the_committed_resume_files_are_valid_exports():
     from alice_il.experiments.store import read_export
 
     files = sorted((Path(__file__).parent.parent / "resume").glob("*.jsonl"))
+    if not files:
+        pytest.skip("no resume file is committed (none of the long suites is in progress)")
     for f in files:
         entries = read_export(f)
         assert entries and all(row["config"]["seed"] == row["seed"] for _, row, _ in entries), f
