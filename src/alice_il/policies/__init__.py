@@ -183,7 +183,15 @@ def mlp(h: Any, layers: Sequence[tuple[Any, Any]], affine: Layer, act: Callable[
 
 
 def _batched_layer(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(S, out, in) @ (S, in, B) + (S, out, 1), with the gradient re-strided (``_canonical_strides``)."""
+    """(S, out, in) @ (S, in, B) + (S, out, 1), with the gradient re-strided (``_canonical_strides``).
+
+    A lone member whose product has a size-1 dimension (one input feature, one row, one output)
+    runs beside a detached copy of itself: for a batch of one, ``bmm`` and its backward take
+    another kernel on such shapes than for two or more (a different summation and FMA order), so
+    the lone member's numbers would differ from the same member's inside a batch.
+    """
+    if w.shape[0] == 1 and 1 in (w.shape[1], w.shape[2], h.shape[2]):
+        return _batched_layer(*(torch.cat([x, x.detach()]) for x in (h, w, b)))[:1]
     h = torch.baddbmm(b, w, h)
     if h.requires_grad:
         h.register_hook(_canonical_strides)
