@@ -182,17 +182,30 @@ def mlp(h: Any, layers: Sequence[tuple[Any, Any]], affine: Layer, act: Callable[
     return h
 
 
+def bmm(a: torch.Tensor, b: torch.Tensor, add: torch.Tensor | None = None) -> torch.Tensor:
+    """``add + a @ b`` over a leading batch (members, or members' rows), whose item i does not
+    depend on the batch size: for a batch of one, ``bmm`` and its backward take other kernels than
+    for two or more (on shapes with a size-1 dimension: one input feature, one row, one bucket),
+    with another summation and FMA order. A batch of one runs beside a detached copy of itself,
+    and both operands get row-major strides first (the stride of a size-1 dimension, as a transpose
+    leaves it, also selects the kernel)."""
+    a, b = _canonical_strides(a), _canonical_strides(b)
+    if a.shape[0] == 1:
+        two = [torch.cat([x, x.detach()]) for x in (a, b)]
+        return bmm(two[0], two[1], None if add is None else torch.cat([add, add.detach()]))[:1]
+    return torch.bmm(a, b) if add is None else torch.baddbmm(add, a, b)
+
+
 def _batched_layer(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """(S, out, in) @ (S, in, B) + (S, out, 1), with the gradient re-strided (``_canonical_strides``).
-
-    A lone member whose product has a size-1 dimension (one input feature, one row, one output)
-    runs beside a detached copy of itself: for a batch of one, ``bmm`` and its backward take
-    another kernel on such shapes than for two or more (a different summation and FMA order), so
-    the lone member's numbers would differ from the same member's inside a batch.
-    """
+    A lone member takes the batch-size-independent ``bmm`` where its product has a size-1 dimension
+    (the only shapes on which a batch of one differs; ``tests/test_batch_independence.py``). The
+    input gets row-major strides (``forward`` passes a transposed view), so every path sees one layout."""
+    h = _canonical_strides(h)
     if w.shape[0] == 1 and 1 in (w.shape[1], w.shape[2], h.shape[2]):
-        return _batched_layer(*(torch.cat([x, x.detach()]) for x in (h, w, b)))[:1]
-    h = torch.baddbmm(b, w, h)
+        h = bmm(w, h, b)
+    else:
+        h = torch.baddbmm(b, w, h)
     if h.requires_grad:
         h.register_hook(_canonical_strides)
     return h

@@ -53,7 +53,7 @@ import torch
 from alice_il.algorithms.alice.mmd import FeatureMap, payoff_scale, witness
 from alice_il.algorithms.alice.nextstate import Next
 from alice_il.envs import Space
-from alice_il.policies import PolicyConfig
+from alice_il.policies import PolicyConfig, bmm
 from alice_il.policies.heads import log_prob
 from alice_il.types import Trajectory
 
@@ -175,7 +175,7 @@ def embed(out: torch.Tensor, b: Rows, fmap: FeatureMap, pcfg: PolicyConfig, spac
             assert b.live is not None
             q = torch.softmax(out_next, dim=-1) * b.live.unsqueeze(-1)
             return Embedding(phi, _pair_embedding(p.detach(), q.detach(), phi), p, None, q)
-        emb = torch.bmm(p.detach().reshape(-1, 1, p.shape[-1]), phi.reshape(-1, *phi.shape[-2:])).reshape(*p.shape[:2], -1)
+        emb = bmm(p.detach().reshape(-1, 1, p.shape[-1]), phi.reshape(-1, *phi.shape[-2:])).reshape(*p.shape[:2], -1)
         return Embedding(phi, emb, p, None)
     assert b.acts is not None and b.logp_old is not None
     ratio = torch.exp(log_prob(out, b.acts, pcfg, space) - b.logp_old)
@@ -193,11 +193,11 @@ def _payoff(e: Embedding, f: torch.Tensor, clip: float) -> torch.Tensor:
         assert e.probs is not None
         S, B, A, D = e.phi.shape
         fa = f.reshape(S * B, -1, D).transpose(1, 2)  # (SB, D, A'): block a' of f
-        v = torch.bmm(e.phi.reshape(S * B, A, D), fa).reshape(S, B, A, -1)  # f(s'_a, a')
+        v = bmm(e.phi.reshape(S * B, A, D), fa).reshape(S, B, A, -1)  # f(s'_a, a')
         return (e.probs * (e.next_probs * v).sum(-1)).sum(-1)
     if e.probs is not None:
         S, B, A, D = e.phi.shape
-        v = torch.bmm(e.phi.reshape(S * B, A, D), f.reshape(S * B, D, 1)).reshape(S, B, A)  # f(s'_a)
+        v = bmm(e.phi.reshape(S * B, A, D), f.reshape(S * B, D, 1)).reshape(S, B, A)  # f(s'_a)
         return (e.probs * v).sum(-1)
     return _score_function(e, f, clip)
 
@@ -215,7 +215,7 @@ def _score_function(e: Embedding, f: torch.Tensor, clip: float) -> torch.Tensor:
     w = e.ratio.detach()
     if f.dim() == 3:  # one witness per row: the LOO baseline from the K payoffs alone
         S, B, K, D = e.phi.shape
-        v = torch.bmm(e.phi.reshape(S * B, K, D), f.reshape(S * B, D, 1)).reshape(S, B, K)  # f(s'_k)
+        v = bmm(e.phi.reshape(S * B, K, D), f.reshape(S * B, D, 1)).reshape(S, B, K)  # f(s'_k)
         wt, wv = w.sum(-1, keepdim=True), (w * v).sum(-1, keepdim=True)
         adv = v - (wv - w * v) / (wt - w).clamp_min(1e-12)
     else:
@@ -239,17 +239,17 @@ def pooled_payoff(
     """
     emb = e.emb
     onehot = torch.nn.functional.one_hot(g, mu_e.shape[1]).to(emb.dtype)  # (S, B, G)
-    mu_row = torch.bmm(onehot, mu_e)
+    mu_row = bmm(onehot, mu_e)
     ok = valid * (onehot * has_e.unsqueeze(1).to(emb.dtype)).sum(-1)
     if diff_groups is None:
         oh = onehot * ok.unsqueeze(-1)
-        sums = torch.bmm(oh.transpose(1, 2), emb)  # (S, G, D)
-        c_row = torch.bmm(oh, oh.sum(1).unsqueeze(-1)).squeeze(-1)  # rows of the same bucket, incl. itself
-        loo = (torch.bmm(oh, sums) - emb) / (c_row - 1).clamp_min(1).unsqueeze(-1)
+        sums = bmm(oh.transpose(1, 2), emb)  # (S, G, D)
+        c_row = bmm(oh, oh.sum(1).unsqueeze(-1)).squeeze(-1)  # rows of the same bucket, incl. itself
+        loo = (bmm(oh, sums) - emb) / (c_row - 1).clamp_min(1).unsqueeze(-1)
         ok = ok * (c_row > 1).to(emb.dtype)
         diff = loo - mu_row
     else:
-        diff = torch.bmm(onehot, diff_groups)
+        diff = bmm(onehot, diff_groups)
     mmd2_rows = (diff * (emb - mu_row)).sum(-1) * ok
     f = witness(diff, objective)
     return _payoff(e, f, clip) * payoff_scale(objective), ok, mmd2_rows

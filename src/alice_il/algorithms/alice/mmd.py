@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from alice_il import seeds as streams
+from alice_il.policies import bmm
 
 FEATURES = ("rff", "linear")
 
@@ -55,9 +56,9 @@ class FeatureMap:
             return ((z - self.mean[:, None]) / self.std[:, None]).reshape(S, *mid, d)
         if self._proj is None:  # fold the standardisation into the projection: x̃Ω = z(Ω/s) − (m/s)Ω
             w = self.omega / self.std.unsqueeze(-1)
-            self._proj = (w, -torch.bmm((self.mean / self.std).unsqueeze(1), self.omega))
+            self._proj = (w, -bmm((self.mean / self.std).unsqueeze(1), self.omega))
         w, b = self._proj
-        p = torch.baddbmm(b, z, w)
+        p = bmm(z, w, b)
         h = p.shape[-1]
         out = torch.empty(*p.shape[:-1], 2 * h)
         torch.cos(p, out=out[..., :h])
