@@ -291,7 +291,9 @@ def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None
     model = _sb3.new_model("CartPole-v1", recipe, 0)
     _sb3.learn(model, 128, _sb3.Leg(ckpt, 0.0, False, "part"))
     _sb3.save_checkpoint(model, ckpt, 1.0)
-    path = train_expert("CartPole-v1", recipe=TINY, eval_episodes=2, progress=False)
+    with pytest.raises(ExpertError, match="model.zip loads by unpickling.*--trust-pickle"):
+        train_expert("CartPole-v1", recipe=TINY, eval_episodes=2, progress=False)  # a pickled checkpoint needs consent
+    path = train_expert("CartPole-v1", recipe=TINY, eval_episodes=2, progress=False, trust_pickle=True)
     assert "resuming CartPole-v1 from checkpoint" in capsys.readouterr().out
     card = json.loads((path / "card.json").read_text())
     assert card["env_steps"] >= 256 and card["train_wall_s"] >= 1.0

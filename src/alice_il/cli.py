@@ -55,10 +55,15 @@ class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or text
 
 
+#: ``--trust-pickle``'s help: what else grants the same consent.
+TRUST_ENV_HELP = ("; $ALICE_IL_TRUST_PICKLE (absolute file paths, separated by os.pathsep) lists files trusted the "
+                  "same way, and is how this flag's consent reaches worker processes")
+
+
 def _trust_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trust-pickle", action="store_true",
                    help="allow the SB3 .zip given as --expert (and --expert-vecnormalize) to be unpickled: "
-                        "unpickling runs the file's code, so only for files you trust")
+                        "unpickling runs the file's code, so only for files you trust" + TRUST_ENV_HELP)
     p.add_argument("--expert-vecnormalize", default=None, metavar="PATH",
                    help="SB3 VecNormalize statistics (vecnormalize.pkl) for a .zip expert; never picked up unless named")
 
@@ -157,7 +162,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="Ray cluster address (auto | HOST:PORT; default $RAY_ADDRESS, else a local Ray on loopback)")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     b.add_argument("--trust-pickle", action="store_true",
-                   help="allow the SB3 .zip experts named by the suite (or --set expert=...) to be unpickled")
+                   help="allow the SB3 .zip experts named by the suite (or --set expert=...) to be unpickled"
+                        + TRUST_ENV_HELP)
 
     d = sub.add_parser("demos", help="collect or inspect demonstrations")
     dsub = d.add_subparsers(dest="demos_cmd", required=True)
@@ -210,6 +216,10 @@ def _parser() -> argparse.ArgumentParser:
     et.add_argument("env", help="env id with a recipe (alice_il.experts.RECIPES)")
     et.add_argument("--seed", type=int, default=None, help="training seed (default: the recipe's)")
     et.add_argument("--out", default=None, help="also copy the exported expert here")
+    et.add_argument("--trust-pickle", action="store_true",
+                    help="resume an SB3 run from the checkpoint in its cache folder (model.zip, replay_buffer.pkl, "
+                         "vecnormalize.pkl load by unpickling, which runs the files' code: only a checkpoint you "
+                         "wrote)" + TRUST_ENV_HELP)
     ei = esub.add_parser("info", help="print an expert's card")
     ei.add_argument("env", help="env id")
     ei.add_argument("--expert", default=None, help="zoo (default) | DIR | model.zip | module:attr")
@@ -566,7 +576,7 @@ def _cmd_expert(a: argparse.Namespace) -> int:
         print(json.dumps(experts.load_expert(_expert_spec(a, a.expert), a.env).card, indent=2))
         return 0
     check_data_dir()
-    kw: dict[str, Any] = {"out_dir": check_writable_dir(a.out, "--out") if a.out else None}
+    kw: dict[str, Any] = {"out_dir": check_writable_dir(a.out, "--out") if a.out else None, "trust_pickle": a.trust_pickle}
     if a.seed is not None:
         check_range("--seed", a.seed, 0, SEED_LIMIT, integer=True, hi_open=True)
         kw["seed"] = a.seed

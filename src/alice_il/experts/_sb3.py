@@ -305,7 +305,8 @@ def save_checkpoint(model: BaseAlgorithm, ckpt: Path, wall_s: float, replay: boo
 
 
 def resume_or_new(env_id: str, recipe: dict[str, Any], seed: int, ckpt: Path) -> tuple[BaseAlgorithm, float]:
-    """The checkpointed model and its wall time so far, or a fresh model and 0."""
+    """The checkpointed model and its wall time so far, or a fresh model and 0. Unpickles the
+    checkpoint: the caller (``train_expert``) has checked consent (``check_resume_consent``)."""
     if not (ckpt / "meta.json").exists():
         return new_model(env_id, recipe, seed), 0.0
     meta = json.loads((ckpt / "meta.json").read_text())

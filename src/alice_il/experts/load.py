@@ -26,7 +26,9 @@ SPEC_FORMS = (
 )
 #: ``MODEL.zip::VECNORMALIZE.pkl`` names an SB3 model together with its VecNormalize statistics.
 VECNORM_SEP = "::"
-#: Files trusted to be unpickled in this process and the worker processes it starts (``trust_pickle``).
+#: Files trusted to be unpickled (absolute paths, separated by ``os.pathsep``), read by every
+#: consent check: ``trust_pickle()`` (the CLI's ``--trust-pickle``) adds to it, which is how the
+#: consent reaches the worker processes a run starts; setting it yourself grants the same consent.
 TRUST_ENV = "ALICE_IL_TRUST_PICKLE"
 
 
@@ -145,7 +147,9 @@ def _untrusted(path: Path, what: str) -> ExpertError:
     )
 
 
-def _is_trusted(path: Path, trust: bool) -> bool:
+def is_trusted(path: Path, trust: bool) -> bool:
+    """Consent to unpickle ``path``: ``trust`` (the caller's ``trust_pickle=True``) or the file
+    listed in ``ALICE_IL_TRUST_PICKLE``."""
     return trust or str(path.resolve()) in _trusted()
 
 
@@ -154,9 +158,9 @@ def _load_zip(path: Path, env_id: str, env: gym.Env, space: Space, trust: bool, 
         raise ExpertError(f"SB3 model {path} does not exist; check the path")
     if vn_path is not None and not vn_path.is_file():
         raise ExpertError(f"VecNormalize file {vn_path} does not exist; check --expert-vecnormalize")
-    if not _is_trusted(path, trust):
+    if not is_trusted(path, trust):
         raise _untrusted(path, "SB3 model")
-    if vn_path is not None and not _is_trusted(vn_path, trust):
+    if vn_path is not None and not is_trusted(vn_path, trust):
         raise _untrusted(vn_path, "VecNormalize file")
     if not zipfile.is_zipfile(path):
         raise ExpertError(f"SB3 model {path} is not a zip archive; pass a model saved by SB3's model.save()")

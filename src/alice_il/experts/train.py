@@ -26,6 +26,7 @@ from alice_il.experts.exported import (
     write_card,
     write_weights,
 )
+from alice_il.experts.load import is_trusted
 from alice_il.experts.recipes import resolve_recipe
 from alice_il.utils import atomic_path, data_dir, stable_hash
 
@@ -38,6 +39,8 @@ SELECT_EPISODES = 10
 LEG_ENV = "ALICE_IL_MAX_LEG_S"
 #: committed, pickle-free resume checkpoints (``resume/<env>/``) for runs spanning sessions
 RESUME_DIR = Path(__file__).parent / "resume"
+#: The files of an SB3 resume checkpoint that load by unpickling (SBX checkpoints have none).
+SB3_CHECKPOINT_PICKLES = ("model.zip", "replay_buffer.pkl", "vecnormalize.pkl")
 
 
 class TrainingPaused(ExpertError):
@@ -93,6 +96,7 @@ def train_expert(
     recipe: dict[str, Any] | None = None,
     eval_episodes: int = 50,
     max_leg_s: float | None = None,
+    trust_pickle: bool = False,
 ) -> Path:
     """Train (or fetch from the cache) the expert for ``env_id``; return its exported directory.
 
@@ -107,6 +111,11 @@ def train_expert(
     the run after a checkpoint once it has trained that long in this call, raising
     ``TrainingPaused``; calling again resumes it. With no local checkpoint, a committed resume
     checkpoint in ``alice_il/experts/resume/<env>/`` with the same cache key is used (SBX recipes).
+
+    An SB3 checkpoint loads by unpickling (``SB3_CHECKPOINT_PICKLES``), which can run arbitrary
+    code, so resuming from one is refused unless ``trust_pickle=True`` (the CLI's
+    ``--trust-pickle``) or its files are listed in ``ALICE_IL_TRUST_PICKLE``; SBX checkpoints are
+    pickle-free and resume without consent.
     """
     try:
         rec = resolve_recipe(env_id, recipe)
@@ -118,7 +127,7 @@ def train_expert(
     if max_leg_s is None and os.environ.get(LEG_ENV):
         max_leg_s = float(os.environ[LEG_ENV])
     if not (cache / CARD).exists():
-        job = _Job(cache, env_id, rec, key, progress, eval_episodes, max_leg_s)
+        job = _Job(cache, env_id, rec, key, progress, eval_episodes, max_leg_s, trust_pickle)
         (_train_sbx if is_sbx(rec) else _train_sb3)(job)
     if out_dir is None:
         return cache
@@ -140,10 +149,27 @@ class _Job:
     progress: bool
     eval_episodes: int
     max_leg_s: float | None
+    trust_pickle: bool = False
+
+
+def check_resume_consent(ckpt: Path, trust: bool) -> None:
+    """Refuse to resume an SB3 run from the checkpoint ``ckpt`` without consent to unpickle its
+    files (``is_trusted``); a folder without ``meta.json`` is not resumed and needs none."""
+    if not (ckpt / "meta.json").exists():
+        return
+    for name in SB3_CHECKPOINT_PICKLES:
+        path = ckpt / name
+        if path.exists() and not is_trusted(path, trust):
+            raise ExpertError(
+                f"resume checkpoint {path} loads by unpickling, which can run arbitrary code; refusing it without "
+                "consent: pass --trust-pickle (API: train_expert(..., trust_pickle=True)) if this run wrote it, "
+                f"or delete {ckpt} to train from the start"
+            )
 
 
 def _train_sb3(job: _Job) -> None:
     cache, env_id, recipe = job.cache, job.env_id, job.recipe
+    check_resume_consent(cache / "checkpoint", job.trust_pickle)
     from alice_il.experts import _sb3  # SB3 only when training
 
     threads = torch.get_num_threads()
