@@ -184,13 +184,17 @@ def _parser() -> argparse.ArgumentParser:
     dx.add_argument("--format", required=True, help="minari | imitation")
     dx.add_argument("--id", default=None, help="Minari dataset id NAMESPACE/NAME-vN (--format minari; under $ALICE_IL_DATA/minari)")
     dx.add_argument("--out", default=None, help="output .npz (--format imitation)")
+    dx.add_argument("--env", default=None, help="env to check the data against (--format minari; default: the one "
+                    "the file records, which must then have no module: part)")
     dm = dsub.add_parser("import", help="read minari:ID or an imitation .npz into an alice-il-demos file")
     dm.add_argument("source", help="minari:ID (a local dataset, never downloaded) or an imitation .npz")
     dm.add_argument("--out", required=True, help="output .npz file")
-    dm.add_argument("--env", default=None, help="env to check the data against (default: the one the source records)")
+    dm.add_argument("--env", default=None, help="env to check the data against (default: the one the source records, "
+                    "which must then have no module: part: a data file never chooses a module to import)")
 
     g = sub.add_parser("diagnose", help="which regime (easy / goldilocks / hard) is a task in, and which algorithm fits")
-    g.add_argument("--env", default=None, help="Gymnasium env id (or from --preset / the demonstration file)")
+    g.add_argument("--env", default=None, help="Gymnasium env id (or from --preset / the demonstration file, unless "
+                   "the file's has a module: part)")
     g.add_argument("--demos", default=None, help="demonstration file (alice-il-demos); without it they are generated "
                    "from the expert with the preset's (or these flags') demonstrator")
     g.add_argument("--preset", default=None, help="a difficulty preset: its knobs, demonstrator and shipped expert")
@@ -452,6 +456,7 @@ def _cmd_demos_convert(a: argparse.Namespace) -> int:
     """``demos export`` (ours -> Minari / imitation) and ``demos import`` (Minari / imitation -> ours)."""
     from alice_il.data import datasets as ds
     from alice_il.data import load_demos, save_demos, summarize
+    from alice_il.data.demos import recorded_env
     from alice_il.experiments.config import ConfigError, check_choice
     from alice_il.experiments.validate import check_data_dir, check_out_file
 
@@ -465,13 +470,14 @@ def _cmd_demos_convert(a: argparse.Namespace) -> int:
             ds.check_dataset_id(a.id)
             check_data_dir()
             trajs, meta = load_demos(a.file)
-            path = ds.export_minari(trajs, meta, a.id)
+            path = ds.export_minari(trajs, meta, a.id, recorded_env(meta, a.file, a.env))
             print(f"wrote minari:{a.id} ({len(trajs)} trajectories) at {path}", file=sys.stderr)
             return 0
         if a.out is None:
             raise ConfigError("--format imitation writes a file: give --out FILE.npz")
-        if a.id is not None:
-            raise ConfigError("--id names a Minari dataset; with --format imitation give --out FILE.npz")
+        if a.id is not None or a.env is not None:
+            raise ConfigError(f"{'--id' if a.id is not None else '--env'} is for --format minari; with --format "
+                              "imitation give --out FILE.npz")
         out = check_out_file(a.out)
         trajs, meta = load_demos(a.file)
         path = ds.export_imitation(trajs, meta, out)
@@ -479,9 +485,7 @@ def _cmd_demos_convert(a: argparse.Namespace) -> int:
         return 0
     out = check_out_file(a.out)
     trajs, meta = ds.load_dataset(a.source)
-    env_id = a.env or meta.get("env_id")
-    if not env_id:
-        raise ConfigError(f"{a.source} records no env id; pass --env ENV, the env the demonstrations were recorded on")
+    env_id = recorded_env(meta, a.source, a.env)
     env_kwargs = (meta.get("env_kwargs") or {}) if env_id == meta.get("env_id") else {}
     space, state_dim = ds.env_space(env_id, env_kwargs)
     ds.check_fit(trajs, space, where=f"{a.source} (on {env_id})", state_dim=state_dim, dataset_space=ds.declared_space(meta))
@@ -501,7 +505,7 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
     from alice_il.algorithms.bc import BCConfig
     from alice_il.algorithms.fit import FitConfig
     from alice_il.data import Noise, collect_demos, load_demos
-    from alice_il.data.demos import MAX_DEMOS
+    from alice_il.data.demos import MAX_DEMOS, recorded_env
     from alice_il.experiments.config import (
         LIMITS,
         ConfigError,
@@ -534,7 +538,7 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
     trajs = None
     if a.demos:
         trajs, meta = load_demos(a.demos)
-    env_id = knobs.get("env") or meta.get("env_id")
+    env_id = knobs.get("env") or (recorded_env(meta, f"--demos {a.demos}") if a.demos else None)
     if not env_id or not isinstance(env_id, str):
         raise ConfigError("give --env (or --preset, or a demonstration file that records its env)")
     env_kwargs = dict(knobs.get("env_kwargs") or {})

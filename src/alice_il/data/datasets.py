@@ -69,7 +69,7 @@ from typing import Any, cast
 import numpy as np
 
 from alice_il import __version__
-from alice_il.data.demos import FORMAT, MAX_BYTES, VERSION, load_demos, split_trajectories
+from alice_il.data.demos import FORMAT, MAX_BYTES, VERSION, load_demos, recorded_env, split_trajectories
 from alice_il.envs import EnvError, Space, make, space_of, state_size
 from alice_il.types import ConfigError, DataError, Trajectory, check_trajectories
 from alice_il.utils import atomic_path, data_dir
@@ -262,9 +262,7 @@ def export_minari(
     """
     check_dataset_id(dataset_id)
     meta = dict(meta or {})
-    env_id = env_id or meta.get("env_id")
-    if not env_id:
-        raise ConfigError("export_minari: no env id in the metadata; pass env_id= (the env the demonstrations were recorded on)")
+    env_id = recorded_env(meta, "export_minari: the metadata", env_id, flag="env_id=")
     if env_kwargs is None:
         env_kwargs = (meta.get("env_kwargs") or {}) if env_id == meta.get("env_id") else {}
     if not trajs:
@@ -329,6 +327,19 @@ def export_minari(
     return final
 
 
+def _check_declared_spaces(path: Path, where: str) -> None:
+    """Refuse a Minari dataset whose metadata lacks its spaces: Minari then makes the env its
+    recorded ``env_spec`` names to read them, importing whatever module that spec points to."""
+    try:
+        raw = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DataError(f"{where}: cannot read {path}: {e}; re-export or re-download it") from e
+    missing = [k for k in ("observation_space", "action_space") if not (isinstance(raw, dict) and k in raw)]
+    if missing:
+        raise DataError(f"{where}: {path} declares no {' or '.join(missing)}; Minari would make the env its env_spec "
+                        "names to read them, running code the dataset chooses: re-export the dataset with its spaces")
+
+
 def load_minari(
     dataset_id: str,
     space: Space | None = None,
@@ -343,7 +354,10 @@ def load_minari(
     actions and ``metadata["labels_from"] == "actions"``; simulator states from
     ``infos["sim_state"]`` when every episode carries it. Checked: the dataset's spaces (a flat Box
     of observations; Discrete or 1-D Box actions), every episode (lengths, finite values, flags
-    only at the last step) against the dataset's own spaces and, given ``space``, the env's.
+    only at the last step) against the dataset's own spaces and, given ``space``, the env's. The
+    spaces must be declared in the dataset's metadata: a dataset without them is refused rather
+    than its recorded env made (which would import the module its ``env_spec`` names); the
+    recorded env id is returned as data (``metadata["env_id"]``), never made here.
     """
     check_dataset_id(dataset_id, "minari dataset id")
     where = f"{MINARI_PREFIX}{dataset_id}"
@@ -357,6 +371,7 @@ def load_minari(
             f"export one with `alice-il demos export FILE --format minari --id ID`, or, where a hub is reachable, "
             f"fetch it with `MINARI_DATASETS_PATH={base} minari download ID`"
         )
+    _check_declared_spaces(base / dataset_id / "data" / "metadata.json", where)
     minari = _minari()
     try:
         with _minari_path(base), warnings.catch_warnings():

@@ -17,6 +17,9 @@ key            shape                        meaning
 ``truncated``  (n,) bool                    episode ended by the time limit
 ``states``     (Σ(T_i + 1), S) float64      optional simulator states (``--record-states``)
 =============  ===========================  =============================================
+
+The ``env_id`` a file records is data, not consent: ``recorded_env`` never lets it choose a
+module to import (a ``module:Env-vN`` id must be named by the user).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from alice_il import __version__
 from alice_il.data.rollout import Noise, rollout
 from alice_il.envs import get_state, make, supports_state
 from alice_il.experts.digest import expert_digest
-from alice_il.types import DataError, Trajectory, check_range, check_trajectories
+from alice_il.types import ConfigError, DataError, Trajectory, check_range, check_trajectories
 from alice_il.utils import atomic_path, data_dir, stable_hash
 
 FORMAT = "alice-il-demos"
@@ -65,6 +68,25 @@ def save_demos(path: str | Path, trajs: list[Trajectory], meta: dict[str, Any] |
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
     return path
+
+
+def recorded_env(meta: dict[str, Any], where: str, given: str | None = None, flag: str = "--env ") -> str:
+    """The env of demonstrations whose metadata is ``meta``: ``given`` (the env the user names),
+    else the env id the data records. A recorded ``module:Env-vN`` id is refused: making it would
+    import ``module``, and a data file never chooses code to run, so the user names such an env
+    (``flag``). Raises ``ConfigError`` naming the fix."""
+    if given:
+        return given
+    env_id = meta.get("env_id")
+    if not isinstance(env_id, str) or not env_id:
+        raise ConfigError(f"{where} records no env id; pass {flag}ENV, the env the demonstrations were recorded on")
+    if ":" in env_id:
+        raise ConfigError(
+            f"{where} records env {env_id!r}, and making it would import module {env_id.split(':', 1)[0]!r}; "
+            f"alice-il never imports a module a data file names: pass {flag}{env_id} explicitly if you trust "
+            "that module (or name the env the demonstrations were recorded on)"
+        )
+    return env_id
 
 
 def _corrupt(path: Path, why: str) -> DataError:

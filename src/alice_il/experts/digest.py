@@ -4,8 +4,9 @@
   card when it was loaded, plus how the card says to run them (network, observation
   normalisation, head) — a copied card ``id`` cannot make other weights look the same;
 * SB3 ``.zip``: the sha256 of the zip (and of its VecNormalize file, when one was named);
-* scripted ``module:attr``: the spec plus the source of the module that defines it — editing the
-  function in place changes the digest;
+* scripted ``module:attr``: the spec plus the source of the module that defines it (already
+  imported by ``load_expert``; a card alone never imports it) — editing the function in place
+  changes the digest;
 * any other object passed through the API: its class's source and its ``id``; ``None`` when
   neither can be read (such rows cannot be tied to their expert, and say so).
 """
@@ -13,7 +14,6 @@
 from __future__ import annotations
 
 import hashlib
-import importlib
 import inspect
 import sys
 from typing import Any
@@ -41,13 +41,16 @@ def expert_digest(expert: Any) -> str | None:
 
 
 def _module_source(name: str) -> str | None:
+    """The sha256 of the source of module ``name`` if it is imported (loading a scripted expert
+    imports it); a card naming a module never imports it."""
     mod = sys.modules.get(name)
+    if mod is None:
+        return None
     try:
-        mod = mod or importlib.import_module(name)
         path = inspect.getsourcefile(mod)
         if path is None:
             return None
         with open(path, "rb") as f:
             return hashlib.sha256(f.read()).hexdigest()
-    except (ImportError, OSError, TypeError):
+    except (OSError, TypeError):
         return None
