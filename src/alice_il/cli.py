@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 import typing
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -594,6 +595,11 @@ def _one_line(e: BaseException) -> str:
     return " ".join(str(e).split()) or type(e).__name__
 
 
+def _show_warning(message: Warning | str, category: type[Warning], *_: Any, **__: Any) -> None:
+    """A warning is one line on stderr: ``warning: <message>``."""
+    print(f"warning: {_one_line(Exception(str(message)))}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         a = _parser().parse_args(argv)
@@ -610,6 +616,7 @@ def main(argv: list[str] | None = None) -> int:
     from alice_il.types import DataError
 
     errors: tuple[type[BaseException], ...] = (ConfigError, DataError, EnvError, SimulatorError, ExpertError)
+    warnings.showwarning = _show_warning
     try:
         check_env_vars()
         torch.set_num_threads(int(os.environ.get("ALICE_IL_THREADS") or 1))

@@ -35,6 +35,7 @@ algorithm outside the package plugs in by import path (``--algo pkg.module:attr`
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 import inspect
 from collections.abc import Callable, Sequence
@@ -220,8 +221,9 @@ def _is_ours(fn: Callable[..., Any]) -> bool:
     return fn.__module__.startswith("alice_il.")
 
 
+@functools.cache
 def load_builtin() -> None:
-    """Import the package's algorithm modules (each registers itself)."""
+    """Import the package's algorithm modules (each registers itself), once."""
     for mod in BUILTIN:
         importlib.import_module(mod)
 

@@ -22,6 +22,7 @@ __all__ = [
     "SimulatorError",
     "Space",
     "check_env",
+    "check_env_id",
     "get_state",
     "has_time_limit",
     "make",
@@ -47,6 +48,19 @@ def _register_ours() -> None:
             importlib.import_module(name)
 
 
+def check_env_id(env_id: Any) -> None:
+    """Refuse an env id that is not of the form ``EnvName-vN`` or ``module:EnvName-vN`` (a dotted
+    Python module name before the one colon), before anything is imported or made."""
+    if not isinstance(env_id, str) or not env_id.strip():
+        raise EnvError(f"env id must be a non-empty string, got {env_id!r}")
+    if ":" not in env_id:
+        return
+    module, _, name = env_id.partition(":")
+    if not name or ":" in name or not all(part.isidentifier() for part in module.split(".")):
+        raise EnvError(f"malformed env id {env_id!r}: use 'EnvName-vN' or 'module:EnvName-vN' (one colon, a dotted "
+                       "Python module name before it, the registered id after it)")
+
+
 def make(env_id: str, *, max_episode_steps: int | None = None, **kwargs: Any) -> gym.Env:
     """Make a Gymnasium env by id (``"CartPole-v1"`` or ``"module:EnvName-vN"``).
 
@@ -55,8 +69,7 @@ def make(env_id: str, *, max_episode_steps: int | None = None, **kwargs: Any) ->
     (see ``alice_il.policies``), so the expert always sees everything. Any failure (unknown id,
     a module that does not import, a keyword the env's constructor rejects) is an ``EnvError``.
     """
-    if not isinstance(env_id, str) or not env_id:
-        raise EnvError(f"env id must be a non-empty string, got {env_id!r}")
+    check_env_id(env_id)
     _register_ours()
     try:
         if max_episode_steps is not None:
@@ -176,5 +189,11 @@ def space_of(env: gym.Env) -> Space:
     if isinstance(act, gym.spaces.Discrete):
         return Space(obs.shape, True, int(act.n))
     if isinstance(act, gym.spaces.Box) and len(act.shape) == 1:
+        if not (np.all(np.isfinite(act.low)) and np.all(np.isfinite(act.high))):
+            raise EnvError(f"the action space {act} has infinite bounds: continuous learners act inside the bounds "
+                           "(a tanh squash), so give the env an action_space with finite bounds (the actuators' "
+                           "real limits)")
+        if np.any(act.low >= act.high):
+            raise EnvError(f"the action space {act} has a bound with low >= high; give every action a range low < high")
         return Space(obs.shape, False, int(act.shape[0]), act.low.astype(np.float32), act.high.astype(np.float32))
     raise EnvError(f"alice-il supports Discrete or 1-D Box action spaces, got {act}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import types
 import typing
@@ -87,7 +88,7 @@ class RunConfig:
     """Name of the difficulty preset this cell came from, if any (recorded only)."""
 
     def __post_init__(self) -> None:
-        hints = typing.get_type_hints(type(self))
+        hints = type_hints(type(self))
         for f in fields(self):  # coerce (lists -> tuples, 2.0 -> 2) and type-check every field
             object.__setattr__(self, f.name, _coerce(f.name, hints[f.name], getattr(self, f.name)))
         self.check()
@@ -192,12 +193,18 @@ def _coerce(name: str, tp: Any, value: Any) -> Any:
     return convert(value)
 
 
+@functools.cache
+def type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, once per class (it compiles every annotation string)."""
+    return typing.get_type_hints(cls)
+
+
 def from_dict(cls: type, d: dict[str, Any], where: str = "config") -> Any:
     """Build dataclass ``cls`` from ``d``; unknown keys raise ConfigError naming the nearest key,
     and a value the class's own checks reject (``RunConfig.check``) is reported as ``where.field``."""
     if not isinstance(d, dict):
         raise ConfigError(f"{where} must be a table/dict of settings, got {d!r}")
-    hints = typing.get_type_hints(cls)
+    hints = type_hints(cls)
     valid = [f.name for f in fields(cls)]
     kwargs = {}
     for k, v in d.items():

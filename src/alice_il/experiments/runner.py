@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import importlib
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -148,7 +149,8 @@ def cell_keys(cfg: RunConfig, seeds: Sequence[int], expert: Any = None) -> dict[
     """Row keys of a cell's seeds (``expert``: the loaded expert, or loaded from ``cfg.expert``)."""
     digest = expert_digest(expert) if expert is not None else _expert_digest_of(cfg.expert, cfg.env)
     code, plugins = code_digest(cfg.algo), plugin_digests(cfg)
-    return {int(s): row_key(to_dict(replace(cfg, seed=int(s))), code, digest, plugins) for s in seeds}
+    base = to_dict(cfg)  # the config of each seed: the cell's, with its seed
+    return {int(s): row_key({**base, "seed": int(s)}, code, digest, plugins) for s in seeds}
 
 
 def refs_key(cfg: RunConfig, expert_digest_: str | None) -> str:
@@ -262,7 +264,12 @@ def _from_dataset(cfg: RunConfig, todo: list[int], space: Space) -> tuple[list[l
         order = np.arange(len(trajs)) if cfg.demos == len(trajs) else seeds.rng(s, "demos").permutation(len(trajs))
         demo_sets.append([trajs[i] for i in order[: cfg.demos]])
         heldout.append([trajs[i] for i in order[cfg.demos : cfg.demos + cfg.heldout]])
-    info = {"dataset": cfg.dataset, "dataset_digest": meta.get("demos_digest"), "labels_from": meta.get("labels_from")}
+    if cfg.heldout and any(len(h) < cfg.heldout for h in heldout):
+        warnings.warn(f"dataset {cfg.dataset} holds {len(trajs)} trajectories: after demos = {cfg.demos} per seed, "
+                      f"{len(trajs) - cfg.demos} (not heldout = {cfg.heldout}) are left for the held-out error "
+                      "(rows record heldout_trajectories)", stacklevel=2)
+    info = {"dataset": cfg.dataset, "dataset_digest": meta.get("demos_digest"), "labels_from": meta.get("labels_from"),
+            "heldout_trajectories": min(cfg.heldout, len(trajs) - cfg.demos)}
     return demo_sets, (heldout if all(heldout) else None), info
 
 

@@ -126,9 +126,19 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
         data_key = json.dumps(["dataset", cfg.dataset, cfg.env])
         if data_key not in cache:
             cache[data_key] = len(load_dataset(cfg.dataset, space)[0])
-        if cfg.demos > cache[data_key]:
-            raise ConfigError(f"run.demos = {cfg.demos} but dataset {cfg.dataset} holds {cache[data_key]} trajectories; "
-                              f"set demos <= {cache[data_key]}")
+        n = cache[data_key]
+        if cfg.demos > n:
+            raise ConfigError(f"run.demos = {cfg.demos} but dataset {cfg.dataset} holds {n} trajectories; "
+                              f"set demos <= {n}")
+        if cfg.heldout > 0 and cfg.demos == n:
+            raise ConfigError(f"run.heldout = {cfg.heldout} but dataset {cfg.dataset}'s {n} trajectories are all "
+                              f"demonstrations (demos = {n}): none is left for the held-out error; set heldout = 0, "
+                              f"or demos < {n}")
+        for name, value, neutral in (("noise", cfg.noise, 0.0), ("demo_start_scale", cfg.demo_start_scale, 1.0)):
+            if value != neutral:
+                raise ConfigError(f"run.{name} = {value} cannot apply to demonstrations read from dataset "
+                                  f"{cfg.dataset} (they are already collected); set {name} = {neutral} (a preset's "
+                                  "value too), or collect them with `alice-il demos collect`")
     elif cfg.demo_start_scale != 1.0 and state_dim is None:
         raise ConfigError(f"run.demo_start_scale = {cfg.demo_start_scale} needs a simulator state, which {cfg.env} "
                           "does not offer; use 1.0")

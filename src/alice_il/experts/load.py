@@ -41,7 +41,8 @@ def trust_pickle(*paths: str | os.PathLike[str]) -> None:
 
 
 def _trusted() -> set[str]:
-    return {p for p in os.environ.get(TRUST_ENV, "").split(os.pathsep) if p}
+    """The trusted files, resolved (a relative entry is taken from the current directory)."""
+    return {str(Path(p).resolve()) for p in os.environ.get(TRUST_ENV, "").split(os.pathsep) if p}
 
 
 def split_spec(spec: str) -> tuple[str, str | None]:
