@@ -72,7 +72,7 @@ from alice_il import __version__
 from alice_il.data.demos import FORMAT, MAX_BYTES, VERSION, load_demos, split_trajectories
 from alice_il.envs import EnvError, Space, make, space_of, state_size
 from alice_il.types import ConfigError, DataError, Trajectory, check_trajectories
-from alice_il.utils import atomic_path, data_dir
+from alice_il.utils import atomic_path, data_dir, load_json, make_dir, regular_file
 
 MINARI_PREFIX = "minari:"
 IMITATION_PREFIX = "imitation:"
@@ -200,8 +200,7 @@ def _minari() -> Any:
 def minari_root(root: str | os.PathLike[str] | None = None) -> Path:
     """Where our Minari datasets live: ``root`` or ``$ALICE_IL_DATA/minari``."""
     d = Path(root) if root is not None else data_dir() / "minari"
-    d.mkdir(parents=True, exist_ok=True)
-    return d.resolve()
+    return make_dir(d).resolve()
 
 
 @contextlib.contextmanager
@@ -357,6 +356,8 @@ def load_minari(
             f"export one with `alice-il demos export FILE --format minari --id ID`, or, where a hub is reachable, "
             f"fetch it with `MINARI_DATASETS_PATH={base} minari download ID`"
         )
+    for f in (base / dataset_id).rglob("*"):  # Minari opens its files by name: a FIFO would block it
+        regular_file(f, f"{where}: file", DataError)
     minari = _minari()
     try:
         with _minari_path(base), warnings.catch_warnings():
@@ -377,8 +378,8 @@ def load_minari(
         raise DataError(f"{where}: {e}") from e
     ours = raw.get("alice_il")
     if isinstance(ours, str):
-        with contextlib.suppress(json.JSONDecodeError):
-            ours = json.loads(ours)
+        with contextlib.suppress(ValueError):
+            ours = load_json(ours)
     if not (isinstance(ours, dict) and ours.get("format") == FORMAT):
         ours = None
     if not episodes:
@@ -517,7 +518,7 @@ def load_imitation(
     unpickling anything); returns (trajectories, metadata). Without a ``labels`` array the labels
     are the executed actions (``labels_from == "actions"``); without ``rews``, zeros
     (``rews_missing``); without ``truncated``, ``not terminal``."""
-    path = Path(path)
+    path = regular_file(path, "imitation trajectory file", DataError)
     where = str(path)
     if not path.exists():
         raise DataError(f"no imitation trajectory file at {path}")
@@ -540,9 +541,9 @@ def load_imitation(
     meta: dict[str, Any] = {}
     if "meta" in a:
         try:
-            meta = json.loads(str(a["meta"]))
-        except json.JSONDecodeError as e:
-            raise DataError(f"{path}: bad metadata ({e}); re-export it") from e
+            meta = load_json(str(a["meta"]))
+        except ValueError as e:
+            raise DataError(f"{path}: bad metadata ({e}); re-export it") from None
         if not isinstance(meta, dict) or meta.get("format") != IMITATION_FORMAT:
             raise DataError(f"{path}: metadata format is {meta.get('format') if isinstance(meta, dict) else meta!r}, "
                             f"not {IMITATION_FORMAT!r}; re-export it")
@@ -609,7 +610,7 @@ def load_dataset(
         return load_minari(spec[len(MINARI_PREFIX):], space, state_dim=state_dim)
     if spec.startswith(IMITATION_PREFIX):
         return load_imitation(spec[len(IMITATION_PREFIX):], space, state_dim=state_dim)
-    path = Path(spec)
+    path = regular_file(spec, "dataset", DataError)
     if not path.exists():
         raise DataError(f"no demonstration file at {path}; pass an .npz (alice-il-demos or imitation's fields) "
                         "or minari:ID")

@@ -35,7 +35,7 @@ from alice_il.data.rollout import Noise, rollout
 from alice_il.envs import get_state, make, supports_state
 from alice_il.experts.digest import expert_digest
 from alice_il.types import DataError, Trajectory, check_range, check_trajectories
-from alice_il.utils import atomic_path, data_dir, stable_hash
+from alice_il.utils import atomic_path, data_dir, load_json, regular_file, stable_hash
 
 FORMAT = "alice-il-demos"
 VERSION = 1
@@ -162,7 +162,7 @@ def load_demos(path: str | Path, space: Any = None) -> tuple[list[Trajectory], d
     consistent) and, given the env's ``space`` (``envs.space_of``), that observations and actions
     fit that env (``types.check_trajectories``). Every problem is one ``DataError``.
     """
-    path = Path(path)
+    path = regular_file(path, "demonstration file", DataError)
     if not path.exists():
         raise DataError(f"no demonstration file at {path}")
     if not path.is_file():
@@ -174,9 +174,9 @@ def load_demos(path: str | Path, space: Any = None) -> tuple[list[Trajectory], d
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
         raise _corrupt(path, f"unreadable: {e}") from e
     try:
-        meta = json.loads(str(arrays["meta"]))
-    except (KeyError, json.JSONDecodeError) as e:
-        raise _corrupt(path, "missing or bad metadata") from e
+        meta = load_json(str(arrays["meta"]))
+    except (KeyError, ValueError) as e:
+        raise _corrupt(path, f"missing or bad metadata: {e}") from None
     if not isinstance(meta, dict):
         raise _corrupt(path, "missing or bad metadata")
     if meta.get("format") != FORMAT:

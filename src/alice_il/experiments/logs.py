@@ -21,7 +21,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from alice_il.utils import atomic_path
+from alice_il.utils import atomic_path, make_dir
 
 STEP_KEYS = ("step", "round", "iteration", "t")
 NOT_METRICS = {"seed", "member", *STEP_KEYS}
@@ -48,8 +48,7 @@ def write_history(log_dir: str | Path, rows: list[dict[str, Any]]) -> None:
     """Write ``rows`` as ``log_dir/metrics.csv`` and TensorBoard scalars (see the module docstring)."""
     if not rows:
         return
-    log_dir = Path(log_dir)
-    log_dir.mkdir(parents=True, exist_ok=True)
+    log_dir = make_dir(log_dir)
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with atomic_path(log_dir / "metrics.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)

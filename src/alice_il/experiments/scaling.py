@@ -32,7 +32,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from alice_il.envs import toys
-from alice_il.utils import atomic_path, atomic_write_text
+from alice_il.utils import atomic_path, atomic_write_text, make_dir
 
 ALGOS = ("bc", "dagger", "alice-cov", "alice-cov-obs", "alice-fail", "alice-cov-fail")
 LABELS = {
@@ -413,8 +413,7 @@ def run_scaling(out_dir: Path, *, cfg: ScalingConfig | None = None, sampled: Sam
     """Run the exact (and sampled) scaling experiment; write report.md, results.csv and plots
     into ``out_dir``; return ``out_dir``."""
     t0 = time.perf_counter()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_dir(out_dir)
     cfg = cfg or ScalingConfig()
     scfg = (sampled or SampledConfig()) if with_sampled else None
     exact = exact_rows(cfg)

@@ -35,6 +35,7 @@ from alice_il.experiments.config import (
     from_dict,
 )
 from alice_il.experiments.presets import apply_preset
+from alice_il.utils import regular_file
 
 _LIST_FIELDS = {"hide", "hidden"}
 
@@ -67,11 +68,13 @@ def _read(name_or_path: str) -> tuple[str, dict[str, Any]]:
         return name, tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"suite {name_or_path}: TOML syntax error: {e}") from e
+    except RecursionError:
+        raise ConfigError(f"suite {name_or_path}: nested too deeply to parse; a suite nests a few levels") from None
 
 
 def _text(p: Path) -> str:
     try:
-        return p.read_text()
+        return regular_file(p, "suite").read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"cannot read suite {p}: {e}") from e
 

@@ -19,8 +19,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from alice_il.envs import Space
-from alice_il.experts.core import Expert, ExpertError, check_network, mlp_forward
-from alice_il.utils import atomic_path, atomic_write_text, stable_hash
+from alice_il.experts.core import Expert, ExpertError, _network_problem, check_network, mlp_forward
+from alice_il.utils import atomic_path, atomic_write_text, load_json, regular_file, stable_hash
 
 FORMAT = "alice-il-expert"
 FORMAT_VERSION = 1
@@ -48,21 +48,27 @@ def write_card(out_dir: Path, card: dict[str, Any]) -> None:
 
 
 def read_card(path: Path) -> dict[str, Any]:
+    """``path/card.json``, checked: a regular file, JSON nested at most ``utils.MAX_JSON_DEPTH``
+    levels, this format and version, and its entries of the right types. Every problem is one
+    ``ExpertError``."""
+    f = regular_file(path / CARD, "expert card", ExpertError)
     try:
-        card = json.loads((path / CARD).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise ExpertError(
-            f"cannot read expert card {path / CARD}: {e}; re-export or retrain the expert"
-        ) from e
+        card = load_json(f.read_bytes())
+    except (OSError, ValueError) as e:
+        raise ExpertError(f"cannot read expert card {f}: {e}; re-export or retrain the expert") from None
     if not isinstance(card, dict) or card.get("format") != FORMAT or card.get("format_version") != FORMAT_VERSION:
-        got = card if not isinstance(card, dict) else f"format={card.get('format')!r}, version={card.get('format_version')!r}"
+        got = (f"a JSON {type(card).__name__}" if not isinstance(card, dict)
+               else f"format={card.get('format')!r:.80}, version={card.get('format_version')!r:.80}")
         raise ExpertError(
-            f"{path / CARD} is not an {FORMAT} v{FORMAT_VERSION} card ({got}); re-export it with this version of alice-il"
+            f"{f} is not an {FORMAT} v{FORMAT_VERSION} card ({got}); re-export it with this version of alice-il"
         )
     missing = [k for k in ("env_id", "id", "weights_sha256") if not isinstance(card.get(k), str)]
     missing += [k for k in ("network", "obs_norm") if k not in card]
     if missing:
-        raise ExpertError(f"{path / CARD} lacks (or has non-string) entries {missing}; re-export or retrain the expert")
+        raise ExpertError(f"{f} lacks (or has non-string) entries {missing}; re-export or retrain the expert")
+    bad = _network_problem(card["network"], card["obs_norm"])
+    if bad is not None:
+        raise ExpertError(f"{f}: {bad}; re-export or retrain the expert")
     return card
 
 
@@ -87,8 +93,8 @@ def load_exported(path: Path, env_id: str, space: Space) -> Expert:
             f"expert {path} was trained for {card['env_id']}, not {env_id}; "
             f"pass an expert for {env_id} (or omit --expert to use the shipped one)"
         )
-    weights = path / WEIGHTS
-    if not weights.exists() or file_sha256(weights) != card["weights_sha256"]:
+    weights = regular_file(path / WEIGHTS, "expert weights", ExpertError)  # a FIFO would block the hash
+    if not weights.is_file() or file_sha256(weights) != card["weights_sha256"]:
         raise ExpertError(
             f"{weights} is missing or does not match the sha256 in its card; re-export the expert"
         )

@@ -17,6 +17,7 @@ from alice_il.envs import Space, check_env, make, space_of
 from alice_il.experts.core import Expert, ExpertError, Forward, mlp_forward
 from alice_il.experts.exported import CARD, load_exported
 from alice_il.types import action_problem
+from alice_il.utils import regular_file
 
 ZOO = Path(__file__).parent / "zoo"
 _MODULE_ATTR = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
@@ -150,6 +151,9 @@ def _is_trusted(path: Path, trust: bool) -> bool:
 
 
 def _load_zip(path: Path, env_id: str, env: gym.Env, space: Space, trust: bool, vn_path: Path | None) -> Expert:
+    regular_file(path, "SB3 model", ExpertError)
+    if vn_path is not None:
+        regular_file(vn_path, "VecNormalize file", ExpertError)
     if not path.is_file():
         raise ExpertError(f"SB3 model {path} does not exist; check the path")
     if vn_path is not None and not vn_path.is_file():

@@ -27,7 +27,7 @@ from alice_il.experts.exported import (
     write_weights,
 )
 from alice_il.experts.recipes import resolve_recipe
-from alice_il.utils import atomic_path, data_dir, stable_hash
+from alice_il.utils import atomic_path, data_dir, inside_data, stable_hash
 
 EVAL_SEED = 10_000  # evaluation episode i resets with EVAL_SEED + i (training seeds are small ints)
 #: checkpoints are compared (to pick one to export) on episodes reset with SELECT_SEED + i, never
@@ -114,7 +114,7 @@ def train_expert(
         raise ExpertError(str(e)) from e
     rec["seed"] = int(rec["seed"] if seed is None else seed)
     key = cache_key(env_id, rec, rec["seed"], eval_episodes)
-    cache = data_dir() / "experts" / f"{_safe_name(env_id)}-{key}"
+    cache = inside_data(data_dir() / "experts" / f"{_safe_name(env_id)}-{key}")  # never through a symlink out
     if max_leg_s is None and os.environ.get(LEG_ENV):
         max_leg_s = float(os.environ[LEG_ENV])
     if not (cache / CARD).exists():
