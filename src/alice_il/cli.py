@@ -13,7 +13,6 @@ import argparse
 import json
 import sys
 import typing
-from pathlib import Path
 from typing import Any
 
 
@@ -130,7 +129,11 @@ def _parser() -> argparse.ArgumentParser:
                               "JSON Lines, to move them to another store or keep them across machines")
     rs_move.add_argument("--import", dest="import_", metavar="FILE", default=None,
                          help="add the rows of an --export file to this store (each key checked against its "
-                              "row's config, code and expert first; stored rows are never overwritten)")
+                              "row's config, code and expert, and each row against its content hash, first; "
+                              "stored rows are never overwritten)")
+    rs.add_argument("--allow-unverified", action="store_true",
+                    help="with --import: also take rows that carry no content hash (row_digest), made before "
+                         "alice-il hashed its rows; their metrics cannot be checked")
 
     al = sub.add_parser("algos", help="list the algorithms (or describe the named ones, plug-ins too) with their params")
     al.add_argument("names", nargs="*", help="algorithm names or plug-in paths (default: every registered one)")
@@ -321,7 +324,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     if a.trust_pickle and a.suite != "scaling":
         for cell in load_suite(a.suite, overrides=overrides).cells:
             trust_expert(cell.expert)
-    store = open_store()
+    store = open_store(read_only=a.report_only)  # --report-only reads rows, never writes the store
     try:
         out = run_suite(a.suite, seeds=a.seeds, seed_start=a.seed_start, out=a.out, overrides=overrides,
                         progress=not a.quiet, workers=a.workers, batch_seeds=not a.no_batch_seeds,
@@ -334,14 +337,12 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     return 0
 
 
-def _import_results(path: str) -> int:
-    from alice_il.experiments.config import ConfigError
+def _import_results(path: str, allow_unverified: bool) -> int:
     from alice_il.experiments.store import import_rows, read_export
-    from alice_il.experiments.validate import open_store
+    from alice_il.experiments.validate import check_data_dir, open_store
 
-    if not Path(path).is_file():
-        raise ConfigError(f"--import {path}: no such file; give a file written by `alice-il results --export FILE`")
-    entries = read_export(path)  # every line checked before anything is written
+    entries = read_export(path, allow_unverified)  # every line checked before anything is created or written
+    check_data_dir()
     store = open_store()
     try:
         new = import_rows(store, entries)
@@ -352,18 +353,21 @@ def _import_results(path: str) -> int:
 
 
 def _cmd_results(a: argparse.Namespace) -> int:
+    """Reads the store read-only (``--import`` alone writes it)."""
     import csv
     import io
 
     from alice_il.experiments.config import ConfigError, json_ready
     from alice_il.experiments.report import columns, flatten, matches, results_table
-    from alice_il.experiments.validate import check_data_dir, open_store
+    from alice_il.experiments.validate import open_store
 
-    check_data_dir()
     where = _kv(a.where, "--where")
+    if a.allow_unverified and not a.import_:
+        raise ConfigError("--allow-unverified is for --import FILE: it lets rows without a row_digest in")
     if a.import_:
-        return _import_results(a.import_)
-    store = open_store()
+        return _import_results(a.import_, a.allow_unverified)
+    store = open_store(read_only=True)
+    none_yet = "" if store.path.exists() else f" (no results store at {store.path} yet)"
     try:
         if a.suite is not None:
             suites = [r[0] for r in store.db.execute("SELECT DISTINCT suite FROM members ORDER BY suite")]
@@ -398,7 +402,7 @@ def _cmd_results(a: argparse.Namespace) -> int:
         print(buf.getvalue(), end="")
     else:
         print(results_table([rows[i] for i in keep]))
-    print(f"{len(keep)} of {len(rows)} rows", file=sys.stderr)
+    print(f"{len(keep)} of {len(rows)} rows{none_yet}", file=sys.stderr)
     return 0
 
 

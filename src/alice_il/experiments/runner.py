@@ -21,7 +21,7 @@ from alice_il.envs import Space, make, space_of, supports_state
 from alice_il.experiments.config import ConfigError, RunConfig, json_ready, to_dict
 from alice_il.experiments.logs import write_history
 from alice_il.experiments.provenance import code_digest, demos_digest, module_digest, platform_info
-from alice_il.experiments.store import Store
+from alice_il.experiments.store import Store, row_digest
 from alice_il.experiments.validate import check_cell
 from alice_il.experts import load_expert
 from alice_il.experts.digest import expert_digest
@@ -336,7 +336,9 @@ def _run_seeds(cfg: RunConfig, todo: list[int], store: Store | None, suite: str 
             e2 = evaluate(other, cfg.env, n_episodes=cfg.eval_episodes, seed=eval_seed(s), space=space, expert=expert,
                           env_kwargs=kw)
             row[f"{name}_return"], row[f"{name}_mismatch"] = e2.return_mean, e2.mismatch
-        out.append(json_ready(row))
+        row = json_ready(row)
+        row["row_digest"] = row_digest(row)  # the content hash an import checks (store.row_digest)
+        out.append(row)
     if store:  # the cell's seeds in one transaction; a key already stored keeps its row
         store.put_many([(keys[r["seed"]], config_key(r["config"]), r["config"], r) for r in out], suite)
     return out

@@ -15,13 +15,19 @@ Schema 2 (``meta.schema = 2``):
   ``heartbeat``), so two ``bench`` runs of one suite do not compute a cell twice.
 
 Each write is its own transaction; a cell's seeds are committed together (``put_many``).
-A store written by an older alice-il (schema 1, no provenance) is refused with the fix.
+A read opens the database read-only (``Store(read_only=True)``: SQLite's ``mode=ro``), so it
+never creates or changes a file. A file that is not an alice-il store of this schema — another
+program's SQLite database, a store of an older alice-il (schema 1, no provenance), an unknown or
+corrupt ``meta.schema``, missing tables — is refused in one line before anything is written, on
+reads and writes alike, and left as it is. A row carries its content hash (``row_digest``),
+which ``read_export`` checks on import.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import sqlite3
 import time
@@ -29,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from alice_il.experiments.config import ConfigError, json_ready
-from alice_il.utils import data_dir
+from alice_il.utils import data_root, inside_data, load_json, make_dir, regular_file, stable_hash
 
 SCHEMA_VERSION = 2
 SCHEMA = """
@@ -52,41 +58,104 @@ CREATE TABLE IF NOT EXISTS claims (
     job TEXT PRIMARY KEY, pid INTEGER NOT NULL, host TEXT NOT NULL, heartbeat REAL NOT NULL
 );
 """
+#: The tables every store of this schema has.
+TABLES = ("meta", "results", "members", "refs", "claims")
 #: A claim whose heartbeat is older than this (seconds) is taken over (its process died).
 CLAIM_TIMEOUT = 120.0
 
 
 def default_path() -> Path:
-    return data_dir() / "results.sqlite"
+    """``<data>/results.sqlite`` (nothing is created: a read of a missing store is a read of no rows)."""
+    return data_root() / "results.sqlite"
 
 
 class Store:
-    """A small wrapper over sqlite3 (see the module docstring)."""
+    """A small wrapper over sqlite3 (see the module docstring).
 
-    def __init__(self, path: str | Path | None = None) -> None:
+    ``read_only`` opens the database with SQLite's ``mode=ro`` and ``query_only``: nothing can be
+    written, and a missing file reads as an empty store without being created. Otherwise the
+    path is checked to stay inside the data folder (``utils.inside_data``) and the tables are
+    created in a new (empty) database. Either way a file that is not an alice-il store — another
+    program's SQLite database, an unknown or corrupt ``meta.schema``, missing tables — is refused
+    with a ``ConfigError`` before anything is written, and left as it is.
+    """
+
+    def __init__(self, path: str | Path | None = None, *, read_only: bool = False) -> None:
         self.path = Path(path) if path else default_path()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(str(self.path), timeout=60)
-        self._check_schema()
-        self.db.executescript(SCHEMA)
-        with self.db:
-            self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+        self.read_only = read_only
+        regular_file(self.path, "results store")
+        if read_only and not self.path.exists():
+            self.db = sqlite3.connect(":memory:")
+            self.db.executescript(SCHEMA)
+        elif read_only:
+            self.db = sqlite3.connect(self.path.resolve().as_uri() + "?mode=ro", uri=True, timeout=60)
+            self._check_schema()
+        else:
+            make_dir(inside_data(self.path).parent)
+            self.db = sqlite3.connect(str(self.path), timeout=60)
+            new = self._check_schema()
+            # one transaction: a new store has every table and its schema entry, or nothing
+            self.db.executescript(f"BEGIN; {SCHEMA} INSERT OR IGNORE INTO meta VALUES ('schema', '{SCHEMA_VERSION}'); COMMIT;"
+                                  if new else SCHEMA)
+        if read_only:
+            self.db.execute("PRAGMA query_only = ON")
 
-    def _check_schema(self) -> None:
-        tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-        if "results" in tables and "meta" not in tables:
+    def _check_schema(self) -> bool:
+        """True for an empty database (a new store); raises ``ConfigError`` for anything but an
+        alice-il store of schema ``SCHEMA_VERSION``."""
+        try:
+            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if not tables:
+                return True
+            if "results" in tables and "meta" not in tables:
+                raise self._refuse(
+                    f"was written by an older alice-il (store schema 1: rows without code or expert provenance, "
+                    f"which cannot be trusted for this code); move it aside (mv {self.path} "
+                    f"{self.path.with_suffix('.v1.sqlite')}) and re-run")
+            if "meta" not in tables:
+                raise self._foreign(f"tables {', '.join(sorted(tables))}, no meta table")
+            try:
+                got = self.db.execute("SELECT v FROM meta WHERE k = 'schema'").fetchone()
+            except sqlite3.Error as e:
+                raise self._foreign(f"its meta table is not alice-il's: {e}") from None
+        except sqlite3.Error:
             self.db.close()
-            raise ConfigError(
-                f"{self.path} was written by an older alice-il (store schema 1: rows without code or expert "
-                f"provenance, which cannot be trusted for this code); move it aside (mv {self.path} "
-                f"{self.path.with_suffix('.v1.sqlite')}) and re-run"
-            )
-        if "meta" in tables:
-            v = self.db.execute("SELECT v FROM meta WHERE k = 'schema'").fetchone()
-            if v is not None and int(v[0]) > SCHEMA_VERSION:
-                self.db.close()
-                raise ConfigError(f"{self.path} has store schema {v[0]}; this alice-il reads up to "
-                                  f"{SCHEMA_VERSION}: upgrade alice-il")
+            raise
+        if got is None:
+            raise self._foreign("its meta table has no schema entry")
+        v = got[0]
+        if not (isinstance(v, str) and re.fullmatch(r"[0-9]{1,9}", v)):
+            raise self._refuse(f"has meta.schema = {v!r}, not a store schema number (this alice-il writes "
+                               f"{SCHEMA_VERSION}); the file is corrupt: move it aside and re-run, or restore it from a copy")
+        if int(v) > SCHEMA_VERSION:
+            raise self._refuse(f"has store schema {v}; this alice-il reads up to {SCHEMA_VERSION}: upgrade alice-il")
+        missing = sorted(set(TABLES) - tables)
+        if int(v) != SCHEMA_VERSION or missing:
+            what = f"store schema {v}" if int(v) != SCHEMA_VERSION else f"no {', '.join(missing)} table"
+            raise self._refuse(f"has {what}; this alice-il reads complete stores of schema {SCHEMA_VERSION}: "
+                               "move it aside and re-run")
+        return False
+
+    def _refuse(self, why: str) -> ConfigError:
+        self.db.close()
+        return ConfigError(f"results store {self.path} {why}")
+
+    def _foreign(self, why: str) -> ConfigError:
+        return self._refuse(
+            f"is an SQLite database but not an alice-il results store ({why}); it is left untouched: "
+            "set ALICE_IL_DATA to another folder, or move the file away")
+
+    def _load(self, text: str, key: str) -> dict[str, Any]:
+        """A stored row's JSON, or one ``ConfigError`` naming the row."""
+        try:
+            row = load_json(text)
+        except ValueError as e:
+            raise ConfigError(f"results store {self.path}: row {key} is corrupt ({e}); move the store aside, "
+                              "or restore it from a copy or an export") from None
+        if not isinstance(row, dict):
+            raise ConfigError(f"results store {self.path}: row {key} is a {type(row).__name__}, not a row object; "
+                              "move the store aside, or restore it from a copy or an export")
+        return row
 
     # -- rows ------------------------------------------------------------------------------------
 
@@ -95,13 +164,13 @@ class Store:
 
     def get(self, key: str) -> dict[str, Any] | None:
         r = self.db.execute("SELECT row FROM results WHERE key = ?", (key,)).fetchone()
-        return None if r is None else json.loads(r[0])
+        return None if r is None else self._load(r[0], key)
 
     def latest_for_config(self, config_key: str) -> dict[str, Any] | None:
         """The newest row of this config made by *any* code or expert (for ``--reuse-stale``)."""
-        r = self.db.execute("SELECT row FROM results WHERE config_key = ? ORDER BY created DESC LIMIT 1",
+        r = self.db.execute("SELECT key, row FROM results WHERE config_key = ? ORDER BY created DESC LIMIT 1",
                             (config_key,)).fetchone()
-        return None if r is None else json.loads(r[0])
+        return None if r is None else self._load(r[1], r[0])
 
     def put_many(self, entries: list[tuple[str, str, dict[str, Any], dict[str, Any]]], suite: str | None) -> None:
         """Commit ``(key, config_key, config, row)`` entries in one transaction; an existing key is
@@ -126,12 +195,7 @@ class Store:
             self.db.executemany("INSERT OR IGNORE INTO members VALUES (?, ?, ?)", [(k, suite, now) for k in keys])
 
     def rows(self, suite: str | None = None) -> list[dict[str, Any]]:
-        if suite is None:
-            cur = self.db.execute("SELECT row FROM results ORDER BY created")
-        else:
-            cur = self.db.execute("SELECT r.row FROM results r JOIN members m ON m.key = r.key WHERE m.suite = ? "
-                                  "ORDER BY r.created", (suite,))
-        return [json.loads(r[0]) for r in cur]
+        return [row for _, row, _ in self.entries(suite)]
 
     def to_dataframe(self, suite: str | None = None) -> Any:
         """The stored rows (of ``suite``, or all) flattened, one per row (``report.flatten``): the run
@@ -161,7 +225,7 @@ class Store:
         labels: dict[str, list[str]] = {}
         for k, su in self.db.execute("SELECT key, suite FROM members ORDER BY added"):  # one query, not one per row
             labels.setdefault(k, []).append(su)
-        return [(k, json.loads(row), labels.get(k, [])) for k, row in found]
+        return [(k, self._load(row, k), labels.get(k, [])) for k, row in found]
 
     def suites_of(self, key: str) -> list[str]:
         return [r[0] for r in self.db.execute("SELECT suite FROM members WHERE key = ? ORDER BY added", (key,))]
@@ -170,7 +234,10 @@ class Store:
 
     def ref(self, key: str) -> Any:
         r = self.db.execute("SELECT value FROM refs WHERE key = ?", (key,)).fetchone()
-        return None if r is None else json.loads(r[0])
+        try:
+            return None if r is None else load_json(r[0])
+        except ValueError:
+            return None  # a corrupt cached reference is measured again
 
     def put_ref(self, key: str, value: Any) -> None:
         with self.db:
@@ -237,28 +304,104 @@ def export_rows(entries: list[tuple[str, dict[str, Any], list[str]]], path: str 
     return len(lines)
 
 
-def read_export(path: str | Path) -> list[tuple[str, dict[str, Any], list[str]]]:
-    """Parse and check an ``export_rows`` file before anything is written: each line's key must be
-    the key its row's config, code digest, expert digest and plug-in digests give (``runner.row_key``),
-    so an imported row is found only by the config, code and expert that made it."""
+def row_digest(row: dict[str, Any]) -> str:
+    """A row's content hash, written into the row as ``row_digest`` when it is made
+    (``runner._run_seeds``): ``stable_hash`` of the row as stored (strict JSON) without
+    ``row_digest`` itself and the timing fields (``runner.TIMING_FIELDS``: how long the work took and
+    on which machine, which differ when a row reproduces), so two rows that reproduce each other
+    carry the same digest and an edit of any metric, config value, label or provenance field
+    changes it. A check against edits and damage, not a signature: whoever edits a row on purpose
+    can recompute it."""
+    from alice_il.experiments.runner import TIMING_FIELDS
+
+    skip = {*TIMING_FIELDS, "row_digest", "stale", "reused_from"}
+    body = json.loads(json.dumps(json_ready({k: v for k, v in row.items() if k not in skip})))
+    return stable_hash(body, n=20)
+
+
+def read_export(path: str | Path, allow_unverified: bool = False) -> list[tuple[str, dict[str, Any], list[str]]]:
+    """Parse and check an ``export_rows`` file before anything is written; every problem is one
+    ``ConfigError`` naming the line. Each line's key must be the key its row's config, code digest,
+    expert digest and plug-in digests give (``runner.row_key``), so an imported row is found only by
+    the config, code and expert that made it; its ``row_digest`` must be the hash of its fields
+    (``row_digest``), so a row whose metrics were edited is refused. A row without ``row_digest``
+    (made before rows carried one) is refused unless ``allow_unverified``. Random bytes, a gzip
+    file, JSON nested deeper than ``utils.MAX_JSON_DEPTH`` and fields of the wrong type are refused
+    the same way."""
     from alice_il.experiments.runner import row_key
 
-    out = []
-    for i, line in enumerate(Path(path).read_text().splitlines(), 1):
+    p = Path(path)
+    out, unverified = [], []
+    for i, line in enumerate(_export_text(p).splitlines(), 1):
         if not line.strip():
             continue
         try:
-            e = json.loads(line)
-            key, row, suites = e["key"], e["row"], list(e.get("suites", []))
+            key, row, suites = _entry(load_json(line))
             want = row_key(row["config"], row["code_digest"], row.get("expert_digest"), row.get("plugins"))
-        except (ValueError, KeyError, TypeError) as err:
-            raise ConfigError(f"{path}:{i}: not a row of `alice-il results --export` ({type(err).__name__}: {err}); "
+        except (ValueError, TypeError) as err:
+            raise ConfigError(f"{p}:{i}: not a row of `alice-il results --export` ({type(err).__name__}: {err}); "
                               f"re-export it with `alice-il results --export FILE`") from None
         if key != want:
-            raise ConfigError(f"{path}:{i}: key {key} does not match its row (config, code_digest and expert_digest "
+            raise ConfigError(f"{p}:{i}: key {key} does not match its row (config, code_digest and expert_digest "
                               f"give {want}): the row was edited or made by another alice-il; re-export it")
+        if row.get("row_digest") is None:
+            unverified.append(f"line {i}, row {key}")
+        elif row["row_digest"] != (got := row_digest(row)):
+            raise ConfigError(f"{p}:{i}: row {key}: its content hash does not match (row_digest {row['row_digest']}, "
+                              f"its fields hash to {got}): a metric or another field was edited after the row was made; "
+                              "re-export it from the store that made it")
         out.append((key, row, suites))
+    if unverified and not allow_unverified:
+        raise ConfigError(f"{p}: {len(unverified)} of {len(out)} rows carry no row_digest (first: {unverified[0]}), so "
+                          "their metrics cannot be verified (rows made before alice-il hashed its rows); pass "
+                          "--allow-unverified to import them as they are")
     return out
+
+
+def _export_text(p: Path) -> str:
+    """The text of an export file, or one ``ConfigError`` (missing, not a regular file, gzip, not UTF-8)."""
+    fix = "give a file written by `alice-il results --export FILE`"
+    regular_file(p, "export file")
+    if not p.exists() or p.is_dir():
+        raise ConfigError(f"export file {p}: {'a directory' if p.exists() else 'no such file'}; {fix}")
+    data = p.read_bytes()
+    if data[:2] == b"\x1f\x8b":
+        raise ConfigError(f"export file {p} is gzip-compressed; decompress it first (gunzip -k {p}) and import the "
+                          "JSON Lines file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"export file {p} is not text (byte {e.start} is not UTF-8); {fix}") from None
+
+
+def _entry(e: Any) -> tuple[str, dict[str, Any], list[str]]:
+    """``(key, row, suites)`` of one export line, each field of the type ``export_rows`` writes
+    (``TypeError`` naming the first that is not)."""
+    def want(field: str, value: Any, *types: type) -> None:
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            names = " or ".join(_JSON_TYPES[t] for t in types)
+            raise TypeError(f"{field} must be {names}, got {_JSON_TYPES.get(type(value), type(value).__name__)}")
+
+    want("the line", e, dict)
+    want("key", e.get("key"), str)
+    want("row", e.get("row"), dict)
+    suites, row = e.get("suites", []), e["row"]
+    want("suites", suites, list)
+    for su in suites:
+        want("each suite label", su, str)
+    want("row.config", row.get("config"), dict)
+    want("row.code_digest", row.get("code_digest"), str)
+    for field in ("expert_digest", "row_digest"):
+        want(f"row.{field}", row.get(field), str, type(None))
+    want("row.plugins", row.get("plugins"), dict, type(None))
+    for field in ("env", "algo"):
+        want(f"row.config.{field}", row["config"].get(field), str)
+    want("row.config.seed", row["config"].get("seed"), int)
+    return e["key"], row, suites
+
+
+_JSON_TYPES: dict[type, str] = {dict: "an object", list: "an array", str: "a string", int: "an integer",
+                                float: "a number", bool: "a boolean", type(None): "null"}
 
 
 def import_rows(store: Store, entries: list[tuple[str, dict[str, Any], list[str]]]) -> int:

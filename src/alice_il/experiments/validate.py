@@ -27,6 +27,7 @@ from alice_il.envs import Space, check_env, has_time_limit, make, space_of, stat
 from alice_il.experiments.config import SEED_LIMIT, ConfigError, RunConfig, check_range
 from alice_il.experiments.store import Store, default_path
 from alice_il.experts.load import split_spec, trust_pickle
+from alice_il.utils import data_root, inside_data, make_dir
 
 #: Environment variables holding positive integers, with their upper bounds.
 INT_ENV_VARS = {"ALICE_IL_WORKERS": 1024, "ALICE_IL_THREADS": 1024}
@@ -164,12 +165,13 @@ def check_suite(suite: Any, seeds: Sequence[int], store: Store | None = None, wo
 
 
 def check_writable_dir(path: str | Path, what: str) -> Path:
-    """``path`` as a directory we can write (created if missing), or a ``ConfigError``."""
+    """``path`` as a directory we can write (created if missing; never through a symlink out of
+    the data folder, ``utils.inside_data``), or a ``ConfigError``."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ConfigError(f"{what} {p} is a file, not a directory; pass a directory")
     try:
-        p.mkdir(parents=True, exist_ok=True)
+        make_dir(p)
         with tempfile.TemporaryFile(dir=p):
             pass
     except OSError as e:
@@ -186,37 +188,51 @@ def check_out_file(path: str | Path, what: str = "--out") -> Path:
     return p
 
 
+#: What alice-il writes in the data folder: the store, the demonstration and expert caches, the
+#: reports, local Minari datasets.
+DATA_ENTRIES = ("results.sqlite", "demos", "experts", "reports", "minari")
+
+
 def check_data_dir() -> Path:
-    """The data folder (``$ALICE_IL_DATA`` or ``./data``) is a writable directory."""
-    raw = os.environ.get("ALICE_IL_DATA") or "data"
-    return check_writable_dir(Path(raw).resolve(), "data folder ($ALICE_IL_DATA)")
+    """The data folder (``$ALICE_IL_DATA`` or ``./data``; not a symlink loop) is a writable
+    directory, and none of its ``DATA_ENTRIES`` is a symlink out of it (``utils.inside_data``,
+    which every writer also calls): checked before any work."""
+    root = check_writable_dir(data_root(), "data folder ($ALICE_IL_DATA)")
+    for name in DATA_ENTRIES:
+        inside_data(root / name)
+    return root
 
 
 def report_dir(name: str, out: str | Path | None = None) -> Path:
     """Where a suite's report goes: ``out`` if given (checked writable), else
-    ``<data>/reports/<name>``, refusing a name that would leave ``<data>/reports``."""
+    ``<data>/reports/<name>``, refusing a name that would leave ``<data>/reports`` and a
+    ``reports`` folder that is a symlink out of the data folder."""
     if out is not None:
         return check_writable_dir(out, "--out")
-    base = (check_data_dir() / "reports").resolve()
-    d = (base / name).resolve()
-    if not _SAFE_NAME.fullmatch(name) or d.parent != base:
+    base = check_data_dir() / "reports"
+    if not _SAFE_NAME.fullmatch(name):
         raise ConfigError(
             f"suite name {name!r} would write its report outside {base}; name the suite file plainly "
             "(letters, digits, '.', '-', '_') or pass --out DIR"
         )
-    return check_writable_dir(d, "report directory")
+    return check_writable_dir(inside_data(base / name).resolve(), "report directory")
 
 
-def open_store(path: str | Path | None = None) -> Store:
-    """The results store, opened and integrity-checked (``PRAGMA quick_check``); one-line errors."""
-    p = Path(path) if path is not None else check_data_dir() / default_path().name
+def open_store(path: str | Path | None = None, *, read_only: bool = False) -> Store:
+    """The results store, opened and integrity-checked (``PRAGMA quick_check``); one-line errors.
+    ``read_only`` (every command that only reads rows) opens it with SQLite's ``mode=ro``: nothing
+    is created or changed, and a missing store reads as no rows."""
+    if path is not None:
+        p = Path(path)
+    else:
+        p = default_path() if read_only else check_data_dir() / default_path().name
     if p.is_dir():
         raise ConfigError(f"results store {p} is a directory; remove it or set $ALICE_IL_DATA to another folder")
     try:
-        store = Store(p)
+        store = Store(p, read_only=read_only)
         ok = store.db.execute("PRAGMA quick_check").fetchone()
     except (sqlite3.Error, OSError) as e:
-        if "readonly" in str(e):
+        if "readonly" in str(e) and not read_only:
             raise _not_writable(p, e) from e
         raise ConfigError(
             f"results store {p} cannot be opened ({type(e).__name__}: {e}); move the file away "
