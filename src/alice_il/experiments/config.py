@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import functools
 import math
 import types
 import typing
@@ -193,10 +192,14 @@ def _coerce(name: str, tp: Any, value: Any) -> Any:
     return convert(value)
 
 
-@functools.cache
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
 def type_hints(cls: type) -> dict[str, Any]:
     """``typing.get_type_hints(cls)``, once per class (it compiles every annotation string)."""
-    return typing.get_type_hints(cls)
+    if cls not in _HINTS:
+        _HINTS[cls] = typing.get_type_hints(cls)
+    return _HINTS[cls]
 
 
 def from_dict(cls: type, d: dict[str, Any], where: str = "config") -> Any:
