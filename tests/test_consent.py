@@ -258,7 +258,7 @@ def test_imported_rows_naming_plug_ins_import_nothing(tmp_path, monkeypatch, evi
            "return_mean": 1.0}
     line = {"key": row_key(config, "0" * 16, None, plugins), "suites": ["evil"], "row": row}
     (tmp_path / "rows.jsonl").write_text(json.dumps(line) + "\n")
-    assert cli.main(["results", "--import", str(tmp_path / "rows.jsonl")]) == 0
+    assert cli.main(["results", "--import", str(tmp_path / "rows.jsonl"), "--allow-unverified"]) == 0
     assert cli.main(["results", "--json"]) == 0 and cli.main(["results"]) == 0
     assert EVIL_ENV in capsys.readouterr().out
     assert not marker.exists()
