@@ -70,8 +70,12 @@ class _NaNObs(_Env):
         return np.full(4, np.nan, np.float32), 1.0, False, False, {}
 
 
+class _InfBox(_Env):
+    action_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+
+
 for _id, _cls, _limit in (("BadIn/NeverEnds-v0", _Env, None), ("BadIn/BadReset-v0", _BadReset, 50),
-                          ("BadIn/NaNObs-v0", _NaNObs, 50)):
+                          ("BadIn/NaNObs-v0", _NaNObs, 50), ("BadIn/InfBox-v0", _InfBox, 50)):
     if _id not in gym.registry:
         gym.register(_id, entry_point=_cls, max_episode_steps=_limit)
 
@@ -294,6 +298,19 @@ CASES: list[tuple[str, list[str], str, object]] = [
      r"observation of shape \(7,\).*from reset", None),
     ("env-nan-obs", ["run", "--env", "BadIn/NaNObs-v0", "--algo", "bc", "--expert", "badin_experts:zeros", *TINY],
      r"non-finite observation", None),
+    ("env-id-leading-colon", ["run", "--env", ":CartPole-v1", "--algo", "bc", *TINY], r"malformed env id ':CartPole-v1'",
+     None),
+    ("env-id-two-colons", ["run", "--env", "gymnasium:CartPole-v1:x", "--algo", "bc", *TINY],
+     r"malformed env id 'gymnasium:CartPole-v1:x'.*one colon", None),
+    ("env-id-bad-module", ["run", "--env", "1mod:X-v0", "--algo", "bc", *TINY], r"malformed env id '1mod:X-v0'", None),
+    ("env-inf-actions", ["run", "--env", "BadIn/InfBox-v0", "--algo", "bc", *TINY], r"infinite bounds.*finite bounds",
+     None),
+    ("dataset-noise", [*CART, *TINY, "--dataset", "{good.npz}", "--noise", "0.3"],
+     r"run\.noise = 0\.3 cannot apply to demonstrations read from dataset.*set noise = 0", None),
+    ("dataset-start-scale", [*CART, *TINY, "--dataset", "{good.npz}", "--set", "demo_start_scale=0"],
+     r"run\.demo_start_scale = 0\.0 cannot apply", None),
+    ("dataset-exhausted", [*CART, *TINY, "--dataset", "{good.npz}", "--demos", "6"],
+     r"run\.heldout = 1 .* none is left for the held-out error; set heldout = 0", None),
     ("param-unknown", ["run", "--env", "CartPole-v1", "--algo", "dagger", *TINY, "--param", "roundz=1"], r"'roundz'", None),
     ("dagger-rounds", ["run", "--env", "CartPole-v1", "--algo", "dagger", *TINY, "--param", "rounds=-1"], r"rounds", None),
     ("dagger-beta", ["run", "--env", "CartPole-v1", "--algo", "dagger", *TINY, "--param", "beta_start=2"], r"beta_start", None),
@@ -501,3 +518,16 @@ def test_non_finite_metrics_are_json_null(data, capsys, monkeypatch):
     with sqlite3.connect(data / "results.sqlite") as db:
         stored = [json.loads(r[0], parse_constant=strict) for r in db.execute("SELECT row FROM results")]
     assert [r["normalized_score"] for r in stored] == [None]
+
+
+def test_a_dataset_with_fewer_held_out_trajectories_than_asked_says_so(fx, data, capsys):
+    """demos + heldout > the dataset's trajectories: the held-out error uses what is left, a
+    one-line warning says how many, and the row records it."""
+    code = cli.main([*CART, "--dataset", fx["good.npz"], "--demos", "5", "--steps", "20", "--eval-episodes", "1",
+                     "--set", "heldout=3", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    warnings = [ln for ln in err.splitlines() if ln.startswith("warning: ")]
+    assert len(warnings) == 1 and "1 (not heldout = 3) are left" in warnings[0], err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert row["heldout_trajectories"] == 1 and row["heldout_error"] is not None
