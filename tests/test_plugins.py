@@ -21,6 +21,7 @@ from alice_il import cli, seeds
 from alice_il.algorithms import api
 from alice_il.algorithms.bc import train_bc
 from alice_il.data import rollout
+from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError
 from alice_il.experiments.logs import read_scalars
 from alice_il.experiments.store import Store
@@ -134,3 +135,18 @@ def test_every_algorithm_writes_tensorboard_scalars_under_log_dir(tmp_path: Path
     scalars = read_scalars(runs[0])
     assert scalars and all(tag.startswith("seed0/") for tag in scalars)
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("reach", [
+    lambda c: c._expert, lambda c: c.expert, lambda c: c.__dict__, lambda c: vars(c),
+    lambda c: setattr(c, "queries", 0), lambda c: setattr(c, "_count", lambda: 0), lambda c: delattr(c, "_label"),
+], ids=["_expert", "expert", "__dict__", "vars", "reset-queries", "replace-counter", "delete-labeller"])
+def test_the_counting_expert_has_no_uncounted_path_to_the_expert(pd_expert, reach) -> None:
+    pd_expert.space = space_of(make("CartPole-v1"))
+    counting = api.CountingExpert(pd_expert)
+    obs = np.zeros((7, 4), np.float32)
+    counting.label(obs)
+    counting.act(obs[:3], None, None)
+    with pytest.raises((AttributeError, TypeError)):
+        reach(counting)
+    assert counting.queries == 10  # every labelled state, and nothing else, counts

@@ -1,4 +1,4 @@
-"""Small shared helpers: the data folder, atomic file writes, stable hashes."""
+"""Small shared helpers: the data folder, atomic file writes, stable hashes, exceptions as one line."""
 
 from __future__ import annotations
 
@@ -6,7 +6,9 @@ import contextlib
 import hashlib
 import json
 import os
+import sysconfig
 import tempfile
+import traceback
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -47,3 +49,23 @@ def stable_hash(obj: Any, n: int = 12) -> str:
     """Hex digest of a JSON-serialisable object, independent of dict order."""
     blob = json.dumps(obj, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:n]
+
+
+def describe_exception(e: BaseException) -> str:
+    """``e`` as one line: its type and message, or ``called sys.exit(CODE)`` for a ``SystemExit``,
+    and where it was raised — the innermost frame outside the standard library and installed
+    packages (the plug-in's own line, not NumPy's), e.g. ``RuntimeError: boom (at plug.py:12)``."""
+    if isinstance(e, SystemExit):
+        what = f"called sys.exit({e.code!r})"
+    else:
+        msg = " ".join(str(e).split())
+        what = f"{type(e).__name__}: {msg}" if msg else type(e).__name__
+    frames = traceback.extract_tb(e.__traceback__)
+    lib = tuple(p for p in {sysconfig.get_paths()[k] for k in ("stdlib", "platstdlib", "purelib", "platlib")} if p)
+    own = [f for f in frames if not f.filename.startswith(lib)] or frames
+    return f"{what} (at {Path(own[-1].filename).name}:{own[-1].lineno})" if own else what
+
+
+def format_exception(e: BaseException) -> str:
+    """``e``'s full traceback (with its causes) as text."""
+    return "".join(traceback.format_exception(e))

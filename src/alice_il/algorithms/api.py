@@ -45,6 +45,7 @@ import numpy as np
 
 from alice_il.envs import Space
 from alice_il.types import ConfigError, Policy, Trajectory
+from alice_il.utils import describe_exception
 
 if TYPE_CHECKING:
     from alice_il.algorithms.bc import BCConfig
@@ -53,19 +54,50 @@ NEEDS = frozenset({"demos", "sim_state", "expert"})
 
 
 class CountingExpert:
-    """An expert whose every labelled state is counted: ``label(obs)`` adds ``len(obs)``."""
+    """An expert whose every labelled state is counted: ``label(obs)`` (and ``act``) adds
+    ``len(obs)`` to ``queries``; nothing else changes the count.
+
+    The wrapped expert lives only in the closure of the labelling function, not in an attribute:
+    ``_expert``, ``expert``, ``__dict__`` and ``vars()`` do not reach it (the class has
+    ``__slots__``), and no attribute can be set or deleted after construction (``queries`` cannot
+    be reset). This keeps an algorithm honest, not sealed off: code running in the same process can
+    still dig the expert out of the closure's cells or through ``gc``, or load an expert itself
+    (``alice_il.experts.load_expert``) and label uncounted; the row records the plug-in's source
+    digest (``plugins``), so a reviewer can read what it did.
+    """
+
+    __slots__ = ("_label", "_count", "space", "id", "history")
+    _label: Callable[[np.ndarray], np.ndarray]
+    _count: Callable[[], int]
+    space: Space
+    id: str | None
+    history: int
 
     def __init__(self, expert: Any) -> None:
-        self._expert = expert
-        self.queries = 0
-        self.space = expert.space
-        self.id = getattr(expert, "id", None)
-        self.history = 0
+        count = [0]
+
+        def label(obs: np.ndarray) -> np.ndarray:
+            out = expert.label(obs)
+            count[0] += len(obs)
+            return out
+
+        for name, value in (("_label", label), ("_count", lambda: count[0]), ("space", expert.space),
+                            ("id", getattr(expert, "id", None)), ("history", 0)):
+            object.__setattr__(self, name, value)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"CountingExpert is read-only: cannot set {name!r}")
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"CountingExpert is read-only: cannot delete {name!r}")
+
+    @property
+    def queries(self) -> int:
+        """States labelled so far."""
+        return self._count()
 
     def label(self, obs: np.ndarray) -> np.ndarray:
-        out = self._expert.label(obs)
-        self.queries += len(obs)
-        return out
+        return self._label(obs)
 
     def act(self, obs: np.ndarray, prev_actions: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
         return self.label(obs)
@@ -176,15 +208,22 @@ class Spec:
         if params and not dataclasses.fields(cls):
             raise ConfigError(f"{self.name} takes no params, got {sorted(params)}; its settings are run fields "
                               "(lr, steps, batch_size, weight_decay, val_fraction, hidden, history, hide)")
-        cfg = from_dict(cls, params, where=where)
-        if any(f.name == "bc" for f in dataclasses.fields(cfg)):
-            cfg = dataclasses.replace(cfg, bc=bc)
+        try:
+            cfg = from_dict(cls, params, where=where)
+            if any(f.name == "bc" for f in dataclasses.fields(cfg)):
+                cfg = dataclasses.replace(cfg, bc=bc)
+        except ConfigError:
+            raise
+        except (Exception, SystemExit) as e:  # the config class's own code (__post_init__) failed
+            raise ConfigError(f"{where}: building {cls.__name__} failed: {describe_exception(e)}") from e
         check = getattr(cfg, "check", None)
         if check is not None:
             try:
                 check()
             except ValueError as e:
                 raise ConfigError(f"{where}: {e}") from e
+            except (Exception, SystemExit) as e:  # a check() that fails instead of refusing
+                raise ConfigError(f"{where}: {cls.__name__}.check() failed: {describe_exception(e)}") from e
         return cfg
 
 
@@ -253,14 +292,20 @@ def resolve(name: str) -> Spec:
         raise ConfigError(f"algo {name!r} is unknown{hint}; choose one of {', '.join(REGISTRY)} or give a plug-in as "
                           "'package.module:attr'")
     module, attr = name.split(":", 1)
+    fix = "check the module path (PYTHONPATH) and name"
     try:
         obj: Any = importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        if e.name and (module + ".").startswith(e.name + "."):  # the module (or its package) is not there
+            raise ConfigError(f"algo {name!r}: cannot import the plug-in ({e}); {fix}") from e
+        raise ConfigError(f"algo {name!r}: importing the plug-in failed: {describe_exception(e)}") from e
+    except (Exception, SystemExit) as e:  # the plug-in's own code failed while importing
+        raise ConfigError(f"algo {name!r}: importing the plug-in failed: {describe_exception(e)}") from e
+    try:
         for part in attr.split("."):
             obj = getattr(obj, part)
-    except (ImportError, AttributeError) as e:
-        raise ConfigError(f"algo {name!r}: cannot import the plug-in ({e}); check the module path (PYTHONPATH) and name") from e
-    except Exception as e:  # the plug-in's own import failed
-        raise ConfigError(f"algo {name!r}: importing the plug-in failed: {type(e).__name__}: {e}") from e
+    except AttributeError as e:
+        raise ConfigError(f"algo {name!r}: cannot import the plug-in ({e}); {fix}") from e
     if not isinstance(obj, Spec):
         raise ConfigError(f"algo {name!r} is a {type(obj).__name__}, not an algorithm: decorate its train function "
                           "with @alice_il.algorithms.api.algorithm(name, config=..., needs=...)")
