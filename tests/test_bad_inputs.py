@@ -195,6 +195,7 @@ def fx(tmp_path_factory) -> dict[str, str]:
         "seedsdup": ok.replace("seeds = 1", "seeds = [0, 0]"),
         "zip": ok.replace('algo = ["bc"]', f'algo = "expert"\nexpert = "{root / "clean.zip"}"'),
         "emptyaxis": ok.replace('["bc"]', "[]"),
+        "timeout": ok.replace("seeds = 1", 'seeds = 1\ncell_timeout = "1h"'),
     }
     suites["emptygrid"] = 'description = "t"\nseeds = 1\ngrid = []\n'  # no cells at all (not: one default cell)
     (root / "suites").mkdir()
@@ -336,6 +337,13 @@ CASES: list[tuple[str, list[str], str, object]] = [
     ("bench-out-file", ["bench", "{suite:ok}", "--out", "{afile}", "--quiet"], r"--out .* is a file", None),
     ("bench-traversal", ["bench", "../../../../x/suites/ok", "--quiet"], r"unknown suite '\.\./", None),
     ("bench-zip-untrusted", ["bench", "{suite:zip}", "--quiet", "--workers", "1"], r"--trust-pickle", None),
+    ("bench-cell-timeout-neg", ["bench", "{suite:ok}", "--cell-timeout", "-1", "--quiet"], r"--cell-timeout .*got -1", None),
+    ("bench-cell-timeout-str", ["bench", "{suite:timeout}", "--quiet"], r"cell_timeout must be .*'1h'", None),
+    ("bench-cell-timeout-ray", ["bench", "{suite:ok}", "--cell-timeout", "5", "--backend", "ray", "--quiet"],
+     r"cell_timeout = 5 s applies to the local backend", None),
+    ("bench-retry-report-only", ["bench", "{suite:ok}", "--retry-failed", "--report-only", "--quiet"],
+     r"--retry-failed .*--report-only", None),
+    ("run-cell-timeout-zero", [*CART, *TINY, "--cell-timeout", "0"], r"--cell-timeout .*\(0, .*got 0", None),
     ("demos-info-zero", ["demos", "info", "{zerotraj.npz}"], r"zero trajectories", None),
     ("demos-info-floatlen", ["demos", "info", "{floatlen.npz}"], r"lengths must be a 1-d integer array", None),
     ("demos-info-lying-header", ["demos", "info", "{lying.npz}"], r"obs\.npy claims shape \(1000000000,\)", None),

@@ -114,6 +114,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-store", action="store_true", help="do not record the row in the results database")
     r.add_argument("--log-dir", default=None,
                    help="write the training history (metrics.csv and TensorBoard scalars) under this folder")
+    r.add_argument("--cell-timeout", type=float, default=None, metavar="SECONDS",
+                   help="run the cell in a child process and stop it (failed) after this many seconds")
     _trust_args(r)
 
     rs = sub.add_parser("results", help="print the stored results rows (run config flattened into columns)")
@@ -155,6 +157,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="local worker processes (default) or a Ray cluster (pip install 'alice-il[ray]')")
     b.add_argument("--address", default=None,
                    help="Ray cluster address (auto | HOST:PORT; default $RAY_ADDRESS, else a local Ray on loopback)")
+    b.add_argument("--cell-timeout", type=float, default=None, metavar="SECONDS",
+                   help="stop a job (a cell's seeds) running longer than this and record it failed; "
+                        "default: the suite's cell_timeout, 0: no limit")
+    b.add_argument("--retry-failed", action="store_true",
+                   help="re-run only the jobs recorded as failed (a plain run re-runs them too, with every missing row)")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     b.add_argument("--trust-pickle", action="store_true",
                    help="allow the SB3 .zip experts named by the suite (or --set expert=...) to be unpickled")
@@ -235,9 +242,18 @@ def _expert_spec(a: argparse.Namespace, spec: str | None) -> str | None:
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
-    from alice_il.experiments.config import ConfigError, RunConfig, check_preset_key, from_dict, json_ready
+    from alice_il.algorithms import api
+    from alice_il.experiments.config import (
+        ConfigError,
+        RunConfig,
+        check_preset_key,
+        check_range,
+        from_dict,
+        json_ready,
+    )
     from alice_il.experiments.presets import apply_preset
     from alice_il.experiments.runner import cell_keys, run_cell, same_results
+    from alice_il.experiments.suites import MAX_CELL_TIMEOUT
     from alice_il.experiments.validate import check_data_dir, check_writable_dir, open_store, trust_expert
 
     check_data_dir()
@@ -263,10 +279,18 @@ def _cmd_run(a: argparse.Namespace) -> int:
     cfg = from_dict(RunConfig, d, where="run")
     if a.trust_pickle:
         trust_expert(cfg.expert)
+    if a.cell_timeout is not None:
+        check_range("--cell-timeout", a.cell_timeout, 0, MAX_CELL_TIMEOUT, lo_open=True,
+                    fix="the seconds the cell may run, e.g. 3600")
+    api.resolve(cfg.algo)  # an unknown algorithm, or a plug-in that does not import, is refused first
     store = None if a.no_store else open_store()
     key = cell_keys(cfg, [cfg.seed])[cfg.seed]
     before = store.get(key) if store else None
-    row = run_cell(cfg, [cfg.seed], store=store, suite="cli", progress=not a.json, skip_done=False, log_root=log_root)[0]
+    if a.cell_timeout is None:
+        row = run_cell(cfg, [cfg.seed], store=store, suite="cli", progress=not a.json, skip_done=False,
+                       log_root=log_root)[0]
+    else:
+        row = _run_in_child(cfg, store, key, log_root, a.cell_timeout)
     if before is not None and store is not None:  # the stored row is kept either way: say whether it reproduced
         diff = same_results(before, row)
         where = ", ".join(store.suites_of(key)) or "?"
@@ -280,6 +304,22 @@ def _cmd_run(a: argparse.Namespace) -> int:
               f"mismatch {mm if mm is None else round(mm, 4)}, {row['wall_s']:.1f} s", file=sys.stderr)
     print(json.dumps(json_ready(row), default=float))  # with its full "config": every setting that made it
     return 0
+
+
+def _run_in_child(cfg: Any, store: Any, key: str, log_root: Path | None, timeout: float) -> dict[str, Any]:
+    """``run --cell-timeout``: the cell computed in a worker process (killed after ``timeout``
+    seconds), its row stored here."""
+    from alice_il.experiments.backends import Job, run_local
+    from alice_il.experiments.runner import config_key, refs_key
+
+    got: list[dict[str, Any]] = []
+    run_local([Job(cfg, (cfg.seed,), None, str(log_root) if log_root else None)], lambda i, rows: got.extend(rows), 1,
+              timeout=timeout)  # a failure is raised as the one-line CellFailed
+    row = got[0]
+    if store is not None:
+        store.put_many([(key, config_key(row["config"]), row["config"], row)], "cli")
+        store.put_ref(refs_key(cfg, row.get("expert_digest")), [row["expert_return_mean"], row["random_return_mean"]])
+    return row
 
 
 def _cmd_algos(a: argparse.Namespace) -> int:
@@ -310,7 +350,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
         return 0
     if a.suite is None:
         raise ConfigError("bench needs a suite: a built-in name (alice-il bench --list) or a path to a .toml file")
-    from alice_il.experiments.bench import run_suite
+    from alice_il.experiments.bench import SuiteFailed, run_suite
     from alice_il.experiments.suites import load_suite
     from alice_il.experiments.validate import check_data_dir, check_writable_dir, open_store, trust_expert
 
@@ -322,16 +362,25 @@ def _cmd_bench(a: argparse.Namespace) -> int:
         for cell in load_suite(a.suite, overrides=overrides).cells:
             trust_expert(cell.expert)
     store = open_store()
+    failed = None
     try:
         out = run_suite(a.suite, seeds=a.seeds, seed_start=a.seed_start, out=a.out, overrides=overrides,
                         progress=not a.quiet, workers=a.workers, batch_seeds=not a.no_batch_seeds,
                         report_only=a.report_only, store=store, reuse_stale=a.reuse_stale, backend=a.backend,
-                        address=a.address)
+                        address=a.address, retry_failed=a.retry_failed, cell_timeout=a.cell_timeout)
+    except SuiteFailed as e:
+        out, failed = e.out, e
     finally:
         store.close()
     print((out / "report.md").read_text())
     print(f"wrote {out / 'report.md'}, {out / 'results.csv'} and plots in {out}", file=sys.stderr)
-    return 0
+    if failed is None:
+        return 0
+    print(f"error: suite {failed.suite}: {len(failed.errors)} of {failed.jobs} jobs failed; the other rows are stored "
+          f"and `alice-il bench {a.suite} --retry-failed` re-runs the failed ones:", file=sys.stderr)
+    for line in failed.errors:
+        print(f"error: {line}", file=sys.stderr)
+    return 1
 
 
 def _import_results(path: str) -> int:
@@ -591,6 +640,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from alice_il.envs import EnvError, SimulatorError
     from alice_il.experiments.config import ConfigError
+    from alice_il.experiments.runner import CellFailed
     from alice_il.experiments.validate import check_env_vars
     from alice_il.experts import ExpertError
     from alice_il.types import DataError
@@ -605,6 +655,9 @@ def main(argv: list[str] | None = None) -> int:
     except errors as e:
         print(f"error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except CellFailed as e:  # a computation that started and failed (the one line names the cell and the cause)
+        print(f"error: {_one_line(e)}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # the reader went away (e.g. `| head`): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

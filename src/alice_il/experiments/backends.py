@@ -5,26 +5,43 @@ builds its own demonstrations and experts from the job's config (deterministical
 job gives the same rows on any machine of one type) and returns the rows without touching the
 results store. The driver (``bench.run_suite``) alone writes rows, so no backend needs a shared
 filesystem. Every backend calls ``on_done(index, rows)`` as each job finishes, in completion
-order; an exception in a job is raised in the driver after the other running jobs are
-cancelled.
+order, and ``on_failed(index, error)`` (a ``runner.CellFailed``: one line naming the cell and the
+cause) for a job that failed; the other jobs go on. ``compute`` never raises for a failed job: it
+returns one failure record in place of the rows (``failure_of`` reads it), so a failure travels
+back from any backend the way rows do.
+
+The local backend runs each job in one of ``workers`` spawned processes, one job at a time per
+process, so it knows which job a process was running when it died: a job whose process dies
+(killed, out of memory, ``os._exit``) is retried on a new process up to ``MAX_RETRIES`` times,
+then fails; a job running longer than ``timeout`` seconds has its process killed and fails
+("timed out"). Every process is reaped when the run ends, however it ends. With ``workers`` = 1
+and no ``timeout`` the jobs run in this process instead (nothing to spawn, nothing to kill).
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from multiprocessing import get_context
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
 from alice_il.experiments.config import ConfigError, RunConfig
+from alice_il.experiments.runner import CellFailed, cell_label
+from alice_il.utils import describe_exception, format_exception
 
 BACKENDS = ("local", "ray")
 OnDone = Callable[[int, list[dict[str, Any]]], None]
+OnFailed = Callable[[int, CellFailed], None]
+#: A job whose local worker process dies is retried this many times before it fails.
+MAX_RETRIES = 2
+_FAILED = "__alice_il_job_failed__"
 
 
 @dataclass(frozen=True)
@@ -36,57 +53,246 @@ class Job:
     log_root: str | None = None
 
 
+def job_label(job: Job) -> str:
+    return cell_label(job.cell, job.seeds)
+
+
 def compute(job: Job) -> list[dict[str, Any]]:
-    """One job's rows (no store access; the caller stores them)."""
+    """One job's rows (no store access; the caller stores them), or one failure record in their
+    place if the job failed (``failure_of``). Only an interrupt propagates."""
     from alice_il.experiments.runner import run_cell
 
-    return run_cell(job.cell, list(job.seeds), store=None, progress=False, skip_done=False, refs=job.refs,
-                    log_root=Path(job.log_root) if job.log_root else None)
+    try:
+        return run_cell(job.cell, list(job.seeds), store=None, progress=False, skip_done=False, refs=job.refs,
+                        log_root=Path(job.log_root) if job.log_root else None)
+    except KeyboardInterrupt:
+        raise
+    except CellFailed as e:
+        return [{_FAILED: e.line, "detail": e.detail}]
+    except BaseException as e:  # a refusal met only here (e.g. a plug-in that does not import on this worker)
+        return [{_FAILED: f"{job_label(job)}: {describe_exception(e)}", "detail": format_exception(e)}]
+
+
+def failure_of(rows: list[dict[str, Any]]) -> CellFailed | None:
+    """The failure ``compute`` returned in place of rows, or None for rows."""
+    if len(rows) == 1 and _FAILED in rows[0]:
+        return CellFailed(str(rows[0][_FAILED]), str(rows[0].get("detail", "")))
+    return None
+
+
+def _raise(i: int, error: CellFailed) -> None:
+    raise error
+
+
+def _split(on_done: OnDone, on_failed: OnFailed) -> OnDone:
+    def done(i: int, rows: list[dict[str, Any]]) -> None:
+        failure = failure_of(rows)
+        if failure is None:
+            on_done(i, rows)
+        else:
+            on_failed(i, failure)
+
+    return done
 
 
 def run_jobs(jobs: Sequence[Job], on_done: OnDone, *, backend: str = "local", workers: int = 1,
-             address: str | None = None) -> None:
+             address: str | None = None, on_failed: OnFailed | None = None, timeout: float | None = None) -> None:
+    """Run ``jobs`` on ``backend``; ``on_failed`` defaults to raising the failure in the driver
+    (the other jobs are then stopped). ``timeout`` (seconds per job) is for the local backend."""
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "ray" and timeout:
+        raise ConfigError("--cell-timeout (cell_timeout) applies to the local backend; on Ray drop it "
+                          "(--cell-timeout 0 overrides a suite's)")
     if not jobs:
         return
     if backend == "ray":
         from alice_il.experiments.ray_backend import run_ray
 
-        run_ray(jobs, on_done, address=address, workers=workers)
+        run_ray(jobs, _split(on_done, on_failed or _raise), address=address, workers=workers)
     else:
-        run_local(jobs, on_done, workers)
+        run_local(jobs, on_done, workers, timeout=timeout, on_failed=on_failed)
 
 
-def run_local(jobs: Sequence[Job], on_done: OnDone, workers: int) -> None:
-    """In this process (``workers`` = 1) or in spawned worker processes, one thread each."""
-    if workers <= 1 or len(jobs) <= 1:
+def run_local(jobs: Sequence[Job], on_done: OnDone, workers: int, *, timeout: float | None = None,
+              on_failed: OnFailed | None = None) -> None:
+    """In this process (``workers`` = 1, no ``timeout``) or in spawned worker processes (see the
+    module docstring)."""
+    fail = on_failed or _raise
+    done = _split(on_done, fail)
+    if workers <= 1 and not timeout:
         for i, job in enumerate(jobs):
-            on_done(i, compute(job))
+            done(i, compute(job))
         return
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=get_context("spawn"), initializer=_worker_init,
-                             initargs=(os.getpid(),)) as pool:
-        futures: dict[Future[list[dict[str, Any]]], int] = {pool.submit(compute, job): i for i, job in enumerate(jobs)}
-        pending = set(futures)
+    _Pool(jobs, done, fail, max(1, workers), timeout or None).run()
+
+
+class _Worker:
+    """A spawned worker process, its pipe, and the job it runs (index; when it started computing)."""
+
+    def __init__(self, ctx: Any) -> None:
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child, os.getpid()), name="alice-il-worker")
+        self.proc.start()
+        child.close()
+        self.job: int | None = None
+        self.since: float | None = None
+
+    def give(self, i: int, job: Job) -> None:
+        self.conn.send(job)
+        self.job, self.since = i, None
+
+    def poll(self) -> Any:
+        """The running job's result, ``_RUNNING``, or None if the process died without one."""
+        alive = self.proc.is_alive()
         try:
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    on_done(futures[f], f.result())  # raises the job's exception here
-        except BaseException:
-            for f in pending:
-                f.cancel()
-            raise
+            while self.conn.poll():
+                tag, value = self.conn.recv()
+                if tag == "done":
+                    return value
+                self.since = time.monotonic()  # "started": its imports are done, the job's clock runs
+        except (EOFError, OSError):
+            return None
+        return _RUNNING if alive else None
+
+    def stop(self) -> int | None:
+        """End the process (asked if idle, killed if busy) and reap it; its exit code."""
+        if self.job is None and self.proc.is_alive():
+            try:
+                self.conn.send(None)
+                self.proc.join(5)
+            except OSError:
+                pass
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join()
+        code = self.proc.exitcode
+        self.conn.close()
+        self.proc.close()
+        return code
+
+
+_RUNNING = object()
+
+
+class _Pool:
+    """Up to ``workers`` worker processes, each running one job at a time (see the module docstring)."""
+
+    def __init__(self, jobs: Sequence[Job], on_done: OnDone, on_failed: OnFailed, workers: int,
+                 timeout: float | None) -> None:
+        self.jobs, self.on_done, self.on_failed, self.timeout = jobs, on_done, on_failed, timeout
+        self.workers = min(workers, len(jobs))
+        self.todo = deque(range(len(jobs)))
+        self.tries = [0] * len(jobs)
+        self.pool: list[_Worker] = []
+        self.ctx = get_context("spawn")
+
+    def run(self) -> None:
+        try:
+            while self.todo or self._busy():
+                self._assign()
+                busy = self._busy()
+                wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=self._until_deadline(busy))
+                for w in busy:
+                    self._check(w)
+        finally:
+            for w in self.pool:
+                w.stop()
+            self.pool.clear()
+
+    def _busy(self) -> list[_Worker]:
+        return [w for w in self.pool if w.job is not None]
+
+    def _assign(self) -> None:
+        while self.todo:
+            w = next((w for w in self.pool if w.job is None), None)
+            if w is None:
+                if len(self.pool) >= self.workers:
+                    return
+                w = _Worker(self.ctx)
+                self.pool.append(w)
+            i = self.todo.popleft()
+            try:
+                w.give(i, self.jobs[i])
+            except OSError:  # it died while idle: replace it; the job waits for the next one
+                self.todo.appendleft(i)
+                self._drop(w)
+
+    def _until_deadline(self, busy: list[_Worker]) -> float | None:
+        started = [w.since for w in busy if w.since is not None]
+        if self.timeout is None or not started:
+            return None  # a "started" message or a result wakes the wait
+        return max(0.0, min(started) + self.timeout - time.monotonic())
+
+    def _check(self, w: _Worker) -> None:
+        i = w.job
+        assert i is not None
+        got = w.poll()
+        if got is _RUNNING:
+            if self.timeout is not None and w.since is not None and time.monotonic() - w.since >= self.timeout:
+                self._drop(w)  # killed: a job that does not return would hold its process for good
+                self.on_failed(i, CellFailed(f"{job_label(self.jobs[i])}: timed out after {self.timeout:g} s "
+                                             "(its worker process was killed)"))
+            return
+        if got is not None:
+            w.job = None
+            self.on_done(i, got)
+            return
+        how = _exit_text(self._drop(w))
+        self.tries[i] += 1
+        if self.tries[i] <= MAX_RETRIES:
+            self.todo.appendleft(i)
+        else:
+            self.on_failed(i, CellFailed(f"{job_label(self.jobs[i])}: its worker process died ({how}) on each of "
+                                         f"{self.tries[i]} tries"))
+
+    def _drop(self, w: _Worker) -> int | None:
+        self.pool.remove(w)
+        return w.stop()
+
+
+def _exit_text(code: int | None) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with code {code}"
+
+
+def _serve(conn: Connection, parent: int) -> None:
+    """A worker process: compute each job sent until told to stop (None) or the pipe closes.
+    Ctrl-C is the driver's to handle: it stops the workers."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker_init(parent)
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:
+            return
+        if job is None:
+            return
+        conn.send(("started", None))
+        rows = compute(job)
+        try:
+            conn.send(("done", rows))
+        except Exception as e:  # rows that do not pickle: the job failed, the worker goes on
+            conn.send(("done", [{_FAILED: f"{job_label(job)}: returning its rows failed: {describe_exception(e)}",
+                                 "detail": format_exception(e)}]))
 
 
 def _worker_init(parent: int) -> None:
-    """One torch thread, and exit when the parent process is gone (it cannot collect rows any
-    more; without this, workers of a killed ``bench`` keep computing and then block on its pipe)."""
+    """One torch thread, a thread lock for progress bars (tqdm's default is a multiprocessing
+    semaphore, which a killed worker would leave for the resource tracker to warn about), and exit
+    when the parent process is gone (it cannot collect rows any more; without this, workers of a
+    killed ``bench`` keep computing and then block on its pipe)."""
     import torch
+    from tqdm import tqdm
 
     torch.set_num_threads(1)
+    tqdm.set_lock(threading.RLock())
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
 
 

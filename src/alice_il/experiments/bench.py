@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -11,13 +12,13 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from alice_il.experiments.backends import Job, compute, run_jobs
-from alice_il.experiments.config import ConfigError, RunConfig, to_dict
+from alice_il.experiments.backends import Job, compute, failure_of, run_jobs
+from alice_il.experiments.config import ConfigError, RunConfig, check_range, to_dict
 from alice_il.experiments.provenance import code_digest
 from alice_il.experiments.report import markdown, plot, write_csv
-from alice_il.experiments.runner import cell_keys, config_key, refs_key
+from alice_il.experiments.runner import CellFailed, cell_keys, cell_label, config_key, refs_key
 from alice_il.experiments.store import Store
-from alice_il.experiments.suites import load_suite
+from alice_il.experiments.suites import MAX_CELL_TIMEOUT, load_suite
 from alice_il.experiments.suites import seed_list as parse_seeds
 from alice_il.experiments.validate import check_suite, report_dir
 from alice_il.utils import atomic_write_text, data_dir, stable_hash
@@ -38,6 +39,8 @@ def run_suite(
     reuse_stale: bool = False,
     backend: str = "local",
     address: str | None = None,
+    retry_failed: bool = False,
+    cell_timeout: float | None = None,
 ) -> Path:
     """Run (or resume) a suite and write ``report.md``, ``results.csv`` and plots into ``out``.
 
@@ -56,6 +59,12 @@ def run_suite(
     ``seeds`` replaces the suite's seeds: a count ``n`` (seeds ``seed_start`` .. ``seed_start + n - 1``)
     or an explicit list; ``seed_start`` alone keeps the suite's count from a new first seed (a
     confirmation block, e.g. 1000).
+    A job that fails (its algorithm raises or returns something unusable, its worker process dies
+    ``backends.MAX_RETRIES`` + 1 times, or it runs longer than ``cell_timeout`` seconds — default
+    the suite's ``cell_timeout``, 0 for no limit) is recorded in the store's ``failures`` with its
+    one-line error; the other jobs go on, the report is written from the rows there are and lists
+    the failed jobs, and ``SuiteFailed`` is raised at the end. A later run re-runs failed jobs like
+    any missing row; ``retry_failed`` re-runs only the jobs recorded as failed.
     ``scaling`` is not a grid of cells but the exact toy-MDP experiment (``experiments.scaling``).
     """
     if name == "scaling":
@@ -64,6 +73,9 @@ def run_suite(
         return run_scaling(Path(out) if out else data_dir() / "reports" / "scaling", progress=progress)
     suite = load_suite(name, overrides=overrides)
     seed_list = suite_seeds(suite.seeds, seeds, seed_start)
+    if retry_failed and report_only:
+        raise ConfigError("--retry-failed runs the failed jobs and --report-only runs nothing: give one of them")
+    timeout = _timeout(suite.cell_timeout, cell_timeout, backend)
     check_suite(suite, seed_list, store, workers, write=not report_only)  # every cell, before the first runs
     out_dir = report_dir(suite.name, out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -78,40 +90,91 @@ def run_suite(
         if not any(pc.rows for pc in plan):  # an empty report would replace a real one in out_dir
             raise ConfigError(f"--report-only: no stored rows of suite {suite.name!r} for this code in {store.path}; "
                               f"run `alice-il bench {suite.name}` first (or add --reuse-stale for rows of other code)")
-        return _write_report(suite, plan, out_dir, partial=True)
+        recorded = store.failures(suite.name)
+        lines = {recorded[k] for pc in plan for s, k in pc.keys.items() if k in recorded and s not in pc.rows}
+        return _write_report(suite, plan, out_dir, partial=True, failed=[CellFailed(*f) for f in sorted(lines)])
     # workers of a remote cluster cannot write into this machine's folders: only local jobs log
     remote = backend == "ray" and bool(address or os.environ.get("RAY_ADDRESS"))
     log_root = None if remote else str(out_dir / "logs")
+    failed_before = set(store.failures(suite.name)) if retry_failed else None
+    if failed_before is not None and not any(pc.keys[s] in failed_before for pc in plan for s in pc.missing()):
+        tqdm.write(f"--retry-failed: no failed jobs of suite {suite.name} are recorded in {store.path}; "
+                   "nothing to re-run", file=sys.stderr)
     jobs = [Job(pc.cfg, tuple(group), _cached_refs(store, pc.cfg), log_root)
-            for pc in plan for group in _groups(pc.missing(), batch_seeds)]
+            for pc in plan for group in _groups(pc.missing(failed_before), batch_seeds)]
     n_workers = default_workers() if workers is None else max(1, int(workers))
     bar = tqdm(total=len(jobs), desc=f"suite {suite.name} ({sum(len(j.seeds) for j in jobs)} rows to run, "
                f"{backend} backend, {min(n_workers, max(1, len(jobs)))} workers)", disable=None if progress else True)
     by_cell = {id(pc.cfg): pc for pc in plan}
     mine, theirs = _claim(store, jobs, by_cell)
     stop_heartbeat = _start_heartbeat(store.path, [by_cell[id(j.cell)].job_id(j.seeds) for j in mine])
+    failed: list[CellFailed] = []
 
     def on_done(i: int, rows: list[dict[str, Any]]) -> None:
-        job = mine[i]
-        pc = by_cell[id(job.cell)]
-        store.put_many([(pc.keys[r["seed"]], config_key(r["config"]), r["config"], r) for r in rows], suite.name)
-        store.release([pc.job_id(job.seeds)])
-        if rows:
-            store.put_ref(refs_key(job.cell, rows[0].get("expert_digest")),
-                          [rows[0]["expert_return_mean"], rows[0]["random_return_mean"]])
-        for r in rows:
-            pc.rows[r["seed"]] = r
-        bar.set_postfix_str(f"done {job.cell.env} {job.cell.preset or ''} {job.cell.algo}")
+        _store_rows(store, mine[i], by_cell[id(mine[i].cell)], rows, suite.name)
+        bar.set_postfix_str(f"done {mine[i].cell.env} {mine[i].cell.preset or ''} {mine[i].cell.algo}")
+        bar.update(1)
+
+    def on_failed(i: int, error: CellFailed) -> None:
+        _store_failure(store, mine[i], by_cell[id(mine[i].cell)], error, suite.name)
+        failed.append(error)
+        if progress:
+            bar.write(f"failed: {error.line}", file=sys.stderr)
         bar.update(1)
 
     try:
-        run_jobs(mine, on_done, backend=backend, workers=n_workers, address=address)
+        run_jobs(mine, on_done, backend=backend, workers=n_workers, address=address, on_failed=on_failed,
+                 timeout=timeout)
     finally:
         stop_heartbeat()
         store.release([by_cell[id(j.cell)].job_id(j.seeds) for j in mine])
-    _await_others(store, theirs, by_cell, suite.name, bar)
+    failed += _await_others(store, theirs, by_cell, suite.name, bar)
     bar.close()
-    return _write_report(suite, plan, out_dir, wall_s=time.perf_counter() - t0)
+    out_dir = _write_report(suite, plan, out_dir, wall_s=time.perf_counter() - t0, failed=failed)
+    if failed:
+        raise SuiteFailed(suite.name, out_dir, [f.line for f in failed], len(jobs))
+    return out_dir
+
+
+def _timeout(in_suite: float | None, flag: float | None, backend: str) -> float | None:
+    """The per-job wall-time limit: ``--cell-timeout`` if given (0: none), else the suite's."""
+    if flag is not None:
+        check_range("--cell-timeout", flag, 0, MAX_CELL_TIMEOUT, fix="seconds per job; 0 for no limit")
+    timeout = (in_suite if flag is None else flag) or None
+    if timeout and backend != "local":
+        raise ConfigError(f"cell_timeout = {timeout:g} s applies to the local backend; for --backend {backend} "
+                          "pass --cell-timeout 0 (no limit)")
+    return timeout
+
+
+class SuiteFailed(Exception):
+    """Some jobs of a suite failed; the other jobs' rows are stored and the report is written.
+    ``out``: the report folder; ``errors``: one line per failed job."""
+
+    def __init__(self, suite: str, out: Path, errors: list[str], jobs: int) -> None:
+        super().__init__(suite, out, errors, jobs)
+        self.suite, self.out, self.errors, self.jobs = suite, out, errors, jobs
+
+    def __str__(self) -> str:
+        return (f"suite {self.suite}: {len(self.errors)} of {self.jobs} jobs failed (the others' rows are stored; "
+                f"`alice-il bench {self.suite} --retry-failed` re-runs the failed ones): " + "; ".join(self.errors))
+
+
+def _store_rows(store: Store, job: Job, pc: _Cell, rows: list[dict[str, Any]], suite: str) -> None:
+    """A finished job's rows into the store (one transaction; clears the keys' failures) and the plan."""
+    store.put_many([(pc.keys[r["seed"]], config_key(r["config"]), r["config"], r) for r in rows], suite)
+    store.release([pc.job_id(job.seeds)])
+    if rows:
+        store.put_ref(refs_key(job.cell, rows[0].get("expert_digest")),
+                      [rows[0]["expert_return_mean"], rows[0]["random_return_mean"]])
+    for r in rows:
+        pc.rows[r["seed"]] = r
+
+
+def _store_failure(store: Store, job: Job, pc: _Cell, error: CellFailed, suite: str) -> None:
+    store.put_failure([pc.keys[s] for s in job.seeds], suite, pc.job_id(job.seeds), cell_label(job.cell), error.line,
+                      error.detail)
+    store.release([pc.job_id(job.seeds)])
 
 
 @dataclass
@@ -131,8 +194,9 @@ class _Cell:
             if row is not None:
                 self.rows[s] = row
 
-    def missing(self) -> list[int]:
-        return [s for s in self.keys if s not in self.rows]
+    def missing(self, among: set[str] | None = None) -> list[int]:
+        """Seeds without a row (only those whose key is in ``among``, if given)."""
+        return [s for s, k in self.keys.items() if s not in self.rows and (among is None or k in among)]
 
     def job_id(self, seeds: tuple[int, ...]) -> str:
         return stable_hash(sorted(self.keys[s] for s in seeds), n=20)
@@ -183,40 +247,42 @@ def _start_heartbeat(path: Path, job_ids: list[str], every: float = 30.0) -> Any
 
 
 def _await_others(store: Store, theirs: list[Job], by_cell: dict[int, _Cell], suite: str, bar: Any,
-                  poll: float = 2.0) -> None:
-    """Wait for the jobs another bench process claimed; compute any whose claimant died."""
+                  poll: float = 2.0) -> list[CellFailed]:
+    """Wait for the jobs another bench process claimed; compute any whose claimant died (in this
+    process). Returns the failures of those that failed here."""
     pending = list(theirs)
+    failed: list[CellFailed] = []
     while pending:
         still = []
         for job in pending:
             pc = by_cell[id(job.cell)]
             got = {s: store.get(pc.keys[s]) for s in job.seeds}
             if all(got.values()):
-                rows = [r for r in got.values() if r]
                 store.add_member([pc.keys[s] for s in job.seeds], suite)
+                pc.rows.update({s: r for s, r in got.items() if r})
             elif store.claimed_by_other(pc.job_id(job.seeds)) or not store.claim(pc.job_id(job.seeds)):
                 still.append(job)
                 continue
             else:  # its claimant died before finishing: compute it here
                 rows = compute(job)
-                store.put_many([(pc.keys[r["seed"]], config_key(r["config"]), r["config"], r) for r in rows], suite)
-                store.release([pc.job_id(job.seeds)])
-            pc.rows.update({r["seed"]: r for r in rows})
+                error = failure_of(rows)
+                if error is None:
+                    _store_rows(store, job, pc, rows, suite)
+                else:
+                    _store_failure(store, job, pc, error, suite)
+                    failed.append(error)
             bar.update(1)
         pending = still
         if pending:
             time.sleep(poll)
+    return failed
 
 
 def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: bool = False,
-                  wall_s: float | None = None) -> Path:
+                  wall_s: float | None = None, failed: list[CellFailed] | None = None) -> Path:
     rows = [pc.rows[s] for pc in plan for s in pc.keys if s in pc.rows]
-    missing = []
-    for pc in plan:
-        if len(pc.rows) < len(pc.keys):
-            c = pc.cfg
-            label = " ".join(str(x) for x in (c.env, c.preset, c.algo, c.params, f"demos={c.demos}") if x)
-            missing.append(f"- {label}: {len(pc.rows)}/{len(pc.keys)} seeds")
+    missing = [f"- {cell_label(pc.cfg)}: {len(pc.rows)}/{len(pc.keys)} seeds" for pc in plan
+               if len(pc.rows) < len(pc.keys)]
     write_csv(rows, out_dir / "results.csv")
     if rows:
         plot(rows, out_dir)
@@ -229,6 +295,14 @@ def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: bool
                  f"another expert: code {', '.join(digests)}; this code is {', '.join(now)}).")
     if partial and missing:
         desc += "\n\n**Partial report** (written with `--report-only`): cells not yet run or incomplete:\n\n" + "\n".join(missing)
+    if failed:
+        desc += (f"\n\n**{len(failed)} jobs failed**, so their rows are missing (`alice-il bench {suite.name} "
+                 "--retry-failed` re-runs them; tracebacks in `failures.txt`):\n\n"
+                 + "\n".join(f"- {f.line}" for f in failed))
+        atomic_write_text(out_dir / "failures.txt", "".join(f"{f.line}\n\n{f.detail or '(no traceback)'}\n\n"
+                                                            for f in failed))
+    else:
+        (out_dir / "failures.txt").unlink(missing_ok=True)
     atomic_write_text(out_dir / "report.md", markdown(rows, f"Suite `{suite.name}`", desc, wall_s=wall_s))
     return out_dir
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
+import json
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -27,7 +29,8 @@ from alice_il.experts import load_expert
 from alice_il.experts.digest import expert_digest
 from alice_il.metrics import evaluate, heldout_error, normalized_score
 from alice_il.policies import PolicyConfig
-from alice_il.utils import stable_hash
+from alice_il.types import Policy
+from alice_il.utils import describe_exception, format_exception, stable_hash
 
 
 def demo_seed(seed: int) -> int:
@@ -48,6 +51,88 @@ def eval_seed(seed: int) -> int:
 REFERENCE_SEED = seeds.reset_seed(0, "reference")
 
 
+class CellFailed(Exception):
+    """A cell's computation failed after it started (not a refusal of its settings): ``str(e)`` is
+    one line naming the cell, its seeds and the cause; ``detail`` is the traceback, if any."""
+
+    def __init__(self, line: str, detail: str = "") -> None:
+        super().__init__(line, detail)
+        self.line, self.detail = line, detail
+
+    def __str__(self) -> str:
+        return self.line
+
+
+def cell_label(cfg: RunConfig, seeds: Sequence[int] | None = None) -> str:
+    """A cell as messages and reports name it (env, preset, algorithm, params, demos), and its seeds
+    if given: ``CartPole-v1 bc demos=4 seeds 0-2``."""
+    label = " ".join(str(x) for x in (cfg.env, cfg.preset, cfg.algo, cfg.params, f"demos={cfg.demos}") if x)
+    if seeds is None:
+        return label
+    runs: list[list[int]] = []
+    for s in sorted(int(x) for x in seeds):
+        if runs and s == runs[-1][-1] + 1:
+            runs[-1].append(s)
+        else:
+            runs.append([s])
+    text = ",".join(str(r[0]) if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in runs)
+    return f"{label} seed{'s' if len(seeds) > 1 else ''} {text}"
+
+
+@contextlib.contextmanager
+def _failing(cfg: RunConfig, seeds: Sequence[int], stage: str) -> Iterator[None]:
+    """Any failure inside as one ``CellFailed`` line, ``<cell>: <stage> failed: <cause>``; an interrupt
+    and a ``ConfigError`` (an algorithm refusing the cell's settings, e.g. too few demos) pass as they are."""
+    try:
+        yield
+    except (CellFailed, ConfigError):
+        raise
+    except (Exception, SystemExit) as e:
+        raise CellFailed(f"{cell_label(cfg, seeds)}: {stage} failed: {describe_exception(e)}", format_exception(e)) from e
+
+
+def _kind(x: Any) -> str:
+    name = type(x).__name__
+    return "None" if x is None else f"{'an' if name[0].lower() in 'aeiou' else 'a'} {name}"
+
+
+def _not_json(x: Any) -> bool:
+    try:
+        json.dumps(json_ready(x), allow_nan=False)
+    except (TypeError, ValueError, RecursionError):
+        return True
+    return False
+
+
+def check_result(result: Any, cfg: RunConfig, seeds: Sequence[int]) -> None:
+    """What an algorithm's train returned is a ``TrainResult`` of one ``Trained`` per seed, each with
+    a ``Policy`` (its own and those to ``also_evaluate``) and JSON row info; else one ``CellFailed`` line."""
+    def fail(what: str) -> CellFailed:
+        return CellFailed(f"{cell_label(cfg, seeds)}: {what}")
+
+    if not isinstance(result, api.TrainResult):
+        raise fail(f"train returned {_kind(result)}, not a TrainResult (return TrainResult([Trained(policy, info), "
+                   "...], history), one Trained per member)")
+    if not isinstance(result.members, list | tuple) or len(result.members) != len(seeds):
+        n = len(result.members) if isinstance(result.members, list | tuple) else _kind(result.members)
+        raise fail(f"train returned {n} policies for {len(seeds)} seeds (one Trained per member, in member order)")
+    for s, t in zip(seeds, result.members):
+        if not isinstance(t, api.Trained):
+            raise fail(f"train returned {_kind(t)} for seed {s}, not a Trained(policy, info)")
+        for name, p in {"policy": t.policy, **{f"also_evaluate[{k!r}]": v for k, v in t.also_evaluate.items()}}.items():
+            if not isinstance(p, Policy) or not callable(p.act):
+                raise fail(f"the {name} of seed {s} is {_kind(p)}, not a Policy (it needs act(obs, prev_actions, t) "
+                           "and a history attribute)")
+        if not isinstance(t.info, dict):
+            raise fail(f"the row info of seed {s} is {_kind(t.info)}, not a dict")
+        for k, v in t.info.items():
+            if not isinstance(k, str) or _not_json(v):
+                raise fail(f"row info {k!r} of seed {s} is {_kind(v)}, not JSON (numbers, strings, booleans, None, "
+                           "and lists and dicts of them)")
+    if not isinstance(result.history, list) or not all(isinstance(h, dict) for h in result.history):
+        raise fail("train returned a history that is not a list of dicts (rows with a \"seed\" and a step key)")
+
+
 def bc_config(cfg: RunConfig) -> BCConfig:
     """The run's learner settings (class, view, optimisation, validation split) as a ``BCConfig``."""
     c = cfg
@@ -63,7 +148,10 @@ def check_algorithm(cfg: RunConfig, sim_state: bool) -> tuple[api.Spec, Any, fro
     params and a simulator state the env lacks."""
     spec = api.resolve(cfg.algo)
     acfg = spec.parse(cfg.params, bc_config(cfg), where=f"params ({cfg.algo})")
-    needs = spec.needs_of(acfg)
+    try:
+        needs = spec.needs_of(acfg)
+    except (Exception, SystemExit) as e:  # a plug-in's needs_for failed
+        raise ConfigError(f"params ({cfg.algo}): its needs_for failed: {describe_exception(e)}") from e
     if "sim_state" in needs and not sim_state:
         hint = f"; {spec.no_state_hint}" if spec.no_state_hint else ""
         raise ConfigError(f"{cfg.algo} with these params needs a simulator state, which {cfg.env} does not offer "
@@ -283,60 +371,61 @@ def _run_seeds(cfg: RunConfig, todo: list[int], store: Store | None, suite: str 
                     for s, d in zip(todo, demo_sets))
     task = api.TrainInputs(cfg.env, kw, space, members, bc_config(cfg), sim_state, progress)
     t_train = time.perf_counter()
-    result = spec(task, acfg)
-    train_s = time.perf_counter() - t_train
+    with _failing(cfg, todo, "train"):
+        result = spec(task, acfg)
+        train_s = time.perf_counter() - t_train
+        check_result(result, cfg, todo)
     queries = [m.expert.queries if m.expert is not None else 0 for m in members]  # counted here, not reported
-    if len(result.members) != len(todo):
-        raise ConfigError(f"algo {cfg.algo!r} returned {len(result.members)} policies for {len(todo)} seeds")
-    if log_root is not None and result.history:
-        write_history(log_root / f"{cfg.env.replace('/', '_').replace(':', '_')}-{cfg.algo.replace(':', '_')}-"
-                      f"{stable_hash(cfg.cell())}", result.history)
-    provenance = {"version": __version__, "code_digest": code_digest(cfg.algo), "expert_id": expert.id,
-                  "expert_digest": expert_digest(expert), "platform": platform_info(), **plugin_record(cfg, spec)}
-    out = []
-    for i, (s, trained) in enumerate(zip(todo, result.members)):
-        t_eval = time.perf_counter()
-        ev = evaluate(trained.policy, cfg.env, n_episodes=cfg.eval_episodes, seed=eval_seed(s), space=space,
-                      expert=expert, env_kwargs=kw)
-        config = to_dict(replace(cfg, seed=s))
-        row: dict[str, Any] = {
-            "env": cfg.env,
-            "algo": cfg.algo,
-            "seed": s,
-            "demos": cfg.demos,
-            "return_mean": ev.return_mean,
-            "return_std": ev.return_std,
-            "expert_return_mean": expert_ret,
-            "random_return_mean": random_ret,
-            "normalized_score": normalized_score(ev.return_mean, expert_ret, random_ret),
-            "mismatch": ev.mismatch,
-            "mismatch_mse": ev.mismatch_mse,
-            "action_distance": ev.action_distance,
-            "heldout_error": heldout_error(trained.policy, heldout[i], space) if heldout else None,
-            "wall_s": (train_s / len(todo)) + (time.perf_counter() - t_eval) + ((t_train - t0) / len(todo)),
-            "group_train_s": train_s,
-            "group_size": len(todo),
-            **provenance,
-            "demos_digest": demos_digest(demo_sets[i]) if "demos" in needs else None,
-            **data_info,
-            "noise": cfg.noise,
-            "hide": list(cfg.hide),
-            "history": cfg.effective_history,
-            "hidden": list(cfg.hidden),
-            "max_steps": cfg.max_steps,
-            "preset": cfg.preset,
-            "eval_episodes": cfg.eval_episodes,
-            "val_fraction": task.bc.val_fraction,
-            "params": cfg.params,
-            "config": config,
-        }
-        row.update({k: v for k, v in trained.info.items() if k not in row})  # never over computed fields
-        row["expert_queries"] = queries[i]
-        for name, other in trained.also_evaluate.items():
-            e2 = evaluate(other, cfg.env, n_episodes=cfg.eval_episodes, seed=eval_seed(s), space=space, expert=expert,
-                          env_kwargs=kw)
-            row[f"{name}_return"], row[f"{name}_mismatch"] = e2.return_mean, e2.mismatch
-        out.append(json_ready(row))
+    with _failing(cfg, todo, "evaluation"):  # the policies, their rows and the history
+        if log_root is not None and result.history:
+            write_history(log_root / f"{cfg.env.replace('/', '_').replace(':', '_')}-{cfg.algo.replace(':', '_')}-"
+                          f"{stable_hash(cfg.cell())}", result.history)
+        provenance = {"version": __version__, "code_digest": code_digest(cfg.algo), "expert_id": expert.id,
+                      "expert_digest": expert_digest(expert), "platform": platform_info(), **plugin_record(cfg, spec)}
+        out = []
+        for i, (s, trained) in enumerate(zip(todo, result.members)):
+            t_eval = time.perf_counter()
+            ev = evaluate(trained.policy, cfg.env, n_episodes=cfg.eval_episodes, seed=eval_seed(s), space=space,
+                          expert=expert, env_kwargs=kw)
+            config = to_dict(replace(cfg, seed=s))
+            row: dict[str, Any] = {
+                "env": cfg.env,
+                "algo": cfg.algo,
+                "seed": s,
+                "demos": cfg.demos,
+                "return_mean": ev.return_mean,
+                "return_std": ev.return_std,
+                "expert_return_mean": expert_ret,
+                "random_return_mean": random_ret,
+                "normalized_score": normalized_score(ev.return_mean, expert_ret, random_ret),
+                "mismatch": ev.mismatch,
+                "mismatch_mse": ev.mismatch_mse,
+                "action_distance": ev.action_distance,
+                "heldout_error": heldout_error(trained.policy, heldout[i], space) if heldout else None,
+                "wall_s": (train_s / len(todo)) + (time.perf_counter() - t_eval) + ((t_train - t0) / len(todo)),
+                "group_train_s": train_s,
+                "group_size": len(todo),
+                **provenance,
+                "demos_digest": demos_digest(demo_sets[i]) if "demos" in needs else None,
+                **data_info,
+                "noise": cfg.noise,
+                "hide": list(cfg.hide),
+                "history": cfg.effective_history,
+                "hidden": list(cfg.hidden),
+                "max_steps": cfg.max_steps,
+                "preset": cfg.preset,
+                "eval_episodes": cfg.eval_episodes,
+                "val_fraction": task.bc.val_fraction,
+                "params": cfg.params,
+                "config": config,
+            }
+            row.update({k: v for k, v in trained.info.items() if k not in row})  # never over computed fields
+            row["expert_queries"] = queries[i]
+            for name, other in trained.also_evaluate.items():
+                e2 = evaluate(other, cfg.env, n_episodes=cfg.eval_episodes, seed=eval_seed(s), space=space, expert=expert,
+                              env_kwargs=kw)
+                row[f"{name}_return"], row[f"{name}_mismatch"] = e2.return_mean, e2.mismatch
+            out.append(json_ready(row))
     if store:  # the cell's seeds in one transaction; a key already stored keeps its row
         store.put_many([(keys[r["seed"]], config_key(r["config"]), r["config"], r) for r in out], suite)
     return out

@@ -13,6 +13,10 @@ Schema 2 (``meta.schema = 2``):
 * ``refs``: cached reference returns (expert, random) per env, expert digest and code.
 * ``claims``: cells being computed right now by some process (``pid``, ``host``,
   ``heartbeat``), so two ``bench`` runs of one suite do not compute a cell twice.
+* ``failures``: the row keys of a suite's jobs that failed (``job``, the cell's label, the
+  one-line ``error``, the traceback as ``detail``, ``time``), what ``bench --retry-failed`` re-runs;
+  storing a key's row clears its failures. Created when missing, so older stores of this schema
+  gain it on opening.
 
 Each write is its own transaction; a cell's seeds are committed together (``put_many``).
 A store written by an older alice-il (schema 1, no provenance) is refused with the fix.
@@ -50,6 +54,10 @@ CREATE TABLE IF NOT EXISTS members (
 CREATE TABLE IF NOT EXISTS refs (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS claims (
     job TEXT PRIMARY KEY, pid INTEGER NOT NULL, host TEXT NOT NULL, heartbeat REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS failures (
+    key TEXT NOT NULL, suite TEXT NOT NULL, job TEXT NOT NULL, cell TEXT NOT NULL, error TEXT NOT NULL,
+    detail TEXT NOT NULL, time REAL NOT NULL, PRIMARY KEY (key, suite)
 );
 """
 #: A claim whose heartbeat is older than this (seconds) is taken over (its process died).
@@ -117,6 +125,7 @@ class Store:
                 )
                 if suite:
                     self.db.execute("INSERT OR IGNORE INTO members VALUES (?, ?, ?)", (key, suite, now))
+            self.db.executemany("DELETE FROM failures WHERE key = ?", [(e[0],) for e in entries])
 
     def add_member(self, keys: list[str], suite: str | None) -> None:
         if not suite or not keys:
@@ -175,6 +184,21 @@ class Store:
     def put_ref(self, key: str, value: Any) -> None:
         with self.db:
             self.db.execute("INSERT OR REPLACE INTO refs VALUES (?, ?)", (key, json.dumps(json_ready(value))))
+
+    # -- failed jobs ------------------------------------------------------------------------------
+
+    def put_failure(self, keys: list[str], suite: str, job: str, cell: str, error: str, detail: str = "") -> None:
+        """Record that the job computing ``keys`` (rows of ``suite``) failed with ``error`` (one line)."""
+        now = time.time()
+        with self.db:
+            self.db.executemany("INSERT OR REPLACE INTO failures VALUES (?, ?, ?, ?, ?, ?, ?)",
+                                [(k, suite, job, cell, error, detail, now) for k in keys])
+
+    def failures(self, suite: str) -> dict[str, tuple[str, str]]:
+        """Row key -> (error line, traceback) of each row of ``suite`` whose job failed and that has
+        no row since, oldest first."""
+        return {r[0]: (r[1], r[2]) for r in self.db.execute(
+            "SELECT key, error, detail FROM failures WHERE suite = ? ORDER BY time", (suite,))}
 
     # -- claims (concurrent bench runs) -------------------------------------------------------------
 

@@ -4,6 +4,7 @@
 description = "..."
 seeds = 7                 # seeds 0..6 for every cell (or an explicit list: seeds = [1000, 1001])
 trust_pickle = false      # true: the SB3 .zip experts named in this suite may be unpickled (runs their code)
+cell_timeout = 3600       # seconds a job may run before its worker is killed and it fails (0 or absent: no limit)
 [defaults]                # any RunConfig field
 demos = 25
 [[grid]]                  # a list value is an axis (for list-valued fields: a list of lists)
@@ -48,6 +49,12 @@ class Suite:
     cells: list[RunConfig]
     trust_pickle: bool = False
     """The suite's SB3 ``.zip`` experts may be unpickled (``trust_pickle = true`` in the file)."""
+    cell_timeout: float | None = None
+    """Seconds a job (a cell's seeds) may run before it is stopped and fails; None: no limit."""
+
+
+#: Longest per-job wall time ``cell_timeout`` / ``--cell-timeout`` may set (seconds): 30 days.
+MAX_CELL_TIMEOUT = 30 * 86400.0
 
 
 def builtin_suites() -> list[str]:
@@ -96,7 +103,7 @@ def _axes(grid: dict[str, Any], where: str) -> list[dict[str, Any]]:
 
 def load_suite(name_or_path: str, *, overrides: dict[str, Any] | None = None) -> Suite:
     name, raw = _read(name_or_path)
-    allowed = {"description", "seeds", "defaults", "grid", "trust_pickle"}
+    allowed = {"description", "seeds", "defaults", "grid", "trust_pickle", "cell_timeout"}
     for k in raw:
         if k not in allowed:
             raise ConfigError(f"unknown top-level key {k!r} in suite {name}; allowed: {sorted(allowed)}")
@@ -104,6 +111,9 @@ def load_suite(name_or_path: str, *, overrides: dict[str, Any] | None = None) ->
                         ("trust_pickle", bool, "true or false")):
         if k in raw and not isinstance(raw[k], tp):
             raise ConfigError(f"suite {name}: {k} must be {what}, got {raw[k]!r}")
+    if "cell_timeout" in raw:
+        check_range(f"suite {name}: cell_timeout", raw["cell_timeout"], 0, MAX_CELL_TIMEOUT,
+                    fix="seconds per job; 0 for no limit")
     grids = raw.get("grid", [{}])
     if not isinstance(grids, list) or not grids or not all(isinstance(g, dict) for g in grids):
         raise ConfigError(f"suite {name}: grid must be one or more [[grid]] tables, got {grids!r}; "
@@ -128,7 +138,8 @@ def load_suite(name_or_path: str, *, overrides: dict[str, Any] | None = None) ->
                 seen.add(key)
                 cells.append(cfg)
     seeds = seed_list(raw.get("seeds", 7), f"suite {name}: seeds")
-    return Suite(name, str(raw.get("description", "")), seeds, cells, bool(raw.get("trust_pickle", False)))
+    return Suite(name, str(raw.get("description", "")), seeds, cells, bool(raw.get("trust_pickle", False)),
+                 (float(raw["cell_timeout"]) or None) if "cell_timeout" in raw else None)
 
 
 #: Most seeds one suite or ``--seeds N`` may ask for.
