@@ -539,3 +539,16 @@ def test_a_dataset_with_fewer_held_out_trajectories_than_asked_says_so(fx, data,
     assert len(warnings) == 1 and "1 (not heldout = 3) are left" in warnings[0], err
     row = json.loads(out.strip().splitlines()[-1])
     assert row["heldout_trajectories"] == 1 and row["heldout_error"] is not None
+
+
+def test_a_large_grid_says_what_it_is_doing_before_checking(data, tmp_path, capsys):
+    """``--report-only`` (or a run) on a grid of thousands of cells prints what it checks first."""
+    lrs = ", ".join(str(0.001 * (i + 1)) for i in range(50))
+    wds = ", ".join(str(0.01 * i) for i in range(20))
+    (tmp_path / "big.toml").write_text(f'description = "a large grid"\nseeds = 1\n[defaults]\ndemos = 2\nsteps = 10\n'
+                                       f'[[grid]]\nenv = "CartPole-v1"\nalgo = "bc"\nlr = [{lrs}]\n'
+                                       f'weight_decay = [{wds}]\n')
+    assert cli.main(["bench", str(tmp_path / "big.toml"), "--report-only"]) == 2
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert lines[0] == "suite big: 1000 cells x 1 seeds; checking every cell", lines
+    assert lines[-1].startswith("error: --report-only: no stored rows of suite 'big'")

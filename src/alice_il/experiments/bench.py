@@ -23,6 +23,9 @@ from alice_il.experiments.suites import seed_list as parse_seeds
 from alice_il.experiments.validate import check_suite, report_dir
 from alice_il.utils import atomic_write_text, data_dir, stable_hash
 
+#: Cells x seeds from which ``bench`` says what it is doing before the first job (checks, keys).
+BIG_SUITE = 1_000
+
 
 def run_suite(
     name: str,
@@ -76,12 +79,17 @@ def run_suite(
     if retry_failed and report_only:
         raise ConfigError("--retry-failed runs the failed jobs and --report-only runs nothing: give one of them")
     timeout = _timeout(suite.cell_timeout, cell_timeout, backend)
+    big = progress and len(suite.cells) * len(seed_list) >= BIG_SUITE
+    if big:  # checking and looking up a large grid takes a while: say what is happening
+        print(f"suite {suite.name}: {len(suite.cells)} cells x {len(seed_list)} seeds; checking every cell",
+              file=sys.stderr, flush=True)
     check_suite(suite, seed_list, store, workers, write=not report_only)  # every cell, before the first runs
     out_dir = report_dir(suite.name, out)
     out_dir.mkdir(parents=True, exist_ok=True)
     store = store or Store()
     t0 = time.perf_counter()
-    plan = [_Cell(c, cell_keys(c, seed_list)) for c in suite.cells]
+    plan = [_Cell(c, cell_keys(c, seed_list))
+            for c in tqdm(suite.cells, desc=f"suite {suite.name}: row keys", disable=None if big else True, leave=False)]
     for pc in plan:
         pc.lookup(store, reuse_stale)
         if not report_only:  # a stored row of another suite (or of `run`) now belongs to this one too
