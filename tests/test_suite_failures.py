@@ -230,3 +230,71 @@ def test_a_killed_worker_is_retried_and_one_that_always_dies_fails_without_leavi
         stored = db.execute("SELECT algo, seed FROM results ORDER BY algo, seed").fetchall()
     assert stored == sorted([("expert", 0), ("expert", 1), (once, 0), (once, 1)])  # every row, once
     assert _children().keys() <= before.keys()  # no worker (nor zombie) outlives the suite
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_killed_driver_leaves_no_process_and_its_resume_stores_every_row_once(plug, tmp_path: Path) -> None:
+    """SIGKILL of ``bench`` while one job is stored and another is still training: its workers exit,
+    and the resumed suite stores every row exactly once (the slow plug-in is fast once its marker exists)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    slow = plug("MARKER.touch()\n    time.sleep(600)")
+    suite = _suite(tmp_path, ["expert", slow])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    argv = [sys.executable, "-m", "alice_il.cli", "bench", str(suite), "--out", str(tmp_path / "out"), "--quiet",
+            "--workers", "2"]
+    driver = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    db = tmp_path / "data" / "results.sqlite"
+
+    def stored() -> list[tuple[str, int]]:
+        if not db.exists():
+            return []
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+            try:
+                return c.execute("SELECT algo, seed FROM results ORDER BY algo, seed").fetchall()
+            except sqlite3.OperationalError:
+                return []
+
+    deadline = time.time() + 240
+    while not (stored() and (tmp_path / "marker").exists()) and time.time() < deadline:
+        time.sleep(0.5)
+    assert stored() == [("expert", 0), ("expert", 1)] and (tmp_path / "marker").exists(), "the suite did not start"
+    workers = _children_of(driver.pid)
+    assert workers, "bench started no workers"
+    os.kill(driver.pid, signal.SIGKILL)
+    driver.wait()
+    deadline = time.time() + 30  # a worker's watchdog checks its parent every second
+    while _alive(workers) and time.time() < deadline:
+        time.sleep(0.5)
+    assert _alive(workers) == [], "workers outlived the killed bench"
+    resumed = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert stored() == sorted([("expert", 0), ("expert", 1), (slow, 0), (slow, 1)])  # every row, once
+
+
+def _children_of(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _alive(pids: list[int]) -> list[int]:
+    out = []
+    for p in pids:
+        try:
+            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            out.append(p)
+    return out
