@@ -68,21 +68,18 @@ def main() -> None:
     ap.add_argument("--cpus", type=int, default=32)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    import ray
-
-    from alice_il.experiments.ray_backend import THREAD_VARS
+    from alice_il.experiments.ray_backend import local_cluster
 
     data_before = os.environ.get("ALICE_IL_DATA")
     root = Path(tempfile.mkdtemp(prefix="ray-scaling-"))
     suite = root / "scaling.toml"
     suite.write_text(suite_text(a.jobs))
     local_wall, local_rows = timed_suite(suite, root, "local", a.workers)
+    os.environ["ALICE_IL_DATA"] = str(root / "ray")  # the cluster's workers inherit it
     t = time.perf_counter()
-    ray.init(num_cpus=a.workers, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
-             configure_logging=False, runtime_env={"env_vars": {**THREAD_VARS, "ALICE_IL_DATA": str(root / "ray")}})
-    startup = time.perf_counter() - t
-    ray_wall, ray_rows = timed_suite(suite, root, "ray", a.workers)
-    ray.shutdown()
+    with local_cluster(a.workers):  # the bench path's loopback cluster, started here to time its start-up
+        startup = time.perf_counter() - t
+        ray_wall, ray_rows = timed_suite(suite, root, "ray", a.workers)
     res: dict[str, Any] = {
         "jobs": a.jobs, "workers": a.workers, "local_wall_s": round(local_wall, 2), "ray_wall_s": round(ray_wall, 2),
         "ray_startup_s": round(startup, 2), "efficiency": round(local_wall / ray_wall, 3),

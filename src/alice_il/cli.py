@@ -154,7 +154,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="local worker processes (default) or a Ray cluster (pip install 'alice-il[ray]')")
     b.add_argument("--address", default=None,
-                   help="Ray cluster address (auto | HOST:PORT; default $RAY_ADDRESS, else a local Ray on loopback)")
+                   help="with --backend ray: the cluster to join, HOST:PORT of its GCS | auto (the one `ray start` "
+                        "started here) | local (a Ray on loopback for this run; the default unless $RAY_ADDRESS is set)")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
     b.add_argument("--trust-pickle", action="store_true",
                    help="allow the SB3 .zip experts named by the suite (or --set expert=...) to be unpickled")

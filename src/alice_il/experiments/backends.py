@@ -44,10 +44,18 @@ def compute(job: Job) -> list[dict[str, Any]]:
                     log_root=Path(job.log_root) if job.log_root else None)
 
 
-def run_jobs(jobs: Sequence[Job], on_done: OnDone, *, backend: str = "local", workers: int = 1,
-             address: str | None = None) -> None:
+def check_backend(backend: str, address: str | None) -> None:
+    """A one-line ConfigError for an unknown backend, or an address without the ray backend."""
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {BACKENDS}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ConfigError(f"--address {address!r} is a Ray cluster's address: add --backend ray, or drop --address "
+                          f"to run on this machine's {backend} workers")
+
+
+def run_jobs(jobs: Sequence[Job], on_done: OnDone, *, backend: str = "local", workers: int = 1,
+             address: str | None = None) -> None:
+    check_backend(backend, address)
     if not jobs:
         return
     if backend == "ray":

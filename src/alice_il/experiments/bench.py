@@ -11,9 +11,10 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from alice_il.experiments.backends import Job, compute, run_jobs
+from alice_il.experiments.backends import Job, check_backend, compute, run_jobs
 from alice_il.experiments.config import ConfigError, RunConfig, to_dict
 from alice_il.experiments.provenance import code_digest
+from alice_il.experiments.ray_backend import cluster_address
 from alice_il.experiments.report import markdown, plot, write_csv
 from alice_il.experiments.runner import cell_keys, config_key, refs_key
 from alice_il.experiments.store import Store
@@ -46,7 +47,8 @@ def run_suite(
     instead, and the report marks it. Jobs (a cell's missing seeds, trained as one batched model
     unless ``batch_seeds`` is False) run on ``backend`` (``backends.run_jobs``): ``local`` —
     ``workers`` spawned processes (default ``$ALICE_IL_WORKERS`` or one per core), each
-    single-threaded — or ``ray`` (``address``: a cluster, default a local Ray). This process alone
+    single-threaded — or ``ray`` (``address``: a cluster, ``ray_backend.cluster_address``; default a Ray on
+    loopback for the run). A bad or unreachable address fails before any work. This process alone
     writes the store, committing each job's seeds in one transaction as it finishes, so an
     interrupted suite resumes where it stopped. Rows do not depend on the backend, ``workers`` or
     the batching. A job being computed by another live ``bench`` process (a claim in the store)
@@ -58,6 +60,9 @@ def run_suite(
     confirmation block, e.g. 1000).
     ``scaling`` is not a grid of cells but the exact toy-MDP experiment (``experiments.scaling``).
     """
+    check_backend(backend, address)
+    # a bad or unreachable cluster address fails here, before any work
+    remote = backend == "ray" and not report_only and cluster_address(address) is not None
     if name == "scaling":
         from alice_il.experiments.scaling import run_scaling
 
@@ -80,7 +85,6 @@ def run_suite(
                               f"run `alice-il bench {suite.name}` first (or add --reuse-stale for rows of other code)")
         return _write_report(suite, plan, out_dir, partial=True)
     # workers of a remote cluster cannot write into this machine's folders: only local jobs log
-    remote = backend == "ray" and bool(address or os.environ.get("RAY_ADDRESS"))
     log_root = None if remote else str(out_dir / "logs")
     jobs = [Job(pc.cfg, tuple(group), _cached_refs(store, pc.cfg), log_root)
             for pc in plan for group in _groups(pc.missing(), batch_seeds)]
