@@ -166,7 +166,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="local worker processes (default) or a Ray cluster (pip install 'alice-il[ray]')")
     b.add_argument("--address", default=None,
-                   help="Ray cluster address (auto | HOST:PORT; default $RAY_ADDRESS, else a local Ray on loopback)")
+                   help="with --backend ray: the cluster to join, HOST:PORT of its GCS | auto (the one `ray start` "
+                        "started here) | local (a Ray on loopback for this run; the default unless $RAY_ADDRESS is set)")
     b.add_argument("--cell-timeout", type=float, default=None, metavar="SECONDS",
                    help="stop a job (a cell's seeds) running longer than this and record it failed; "
                         "default: the suite's cell_timeout, 0: no limit")

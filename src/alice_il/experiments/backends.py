@@ -95,12 +95,20 @@ def _split(on_done: OnDone, on_failed: OnFailed) -> OnDone:
     return done
 
 
+def check_backend(backend: str, address: str | None) -> None:
+    """A one-line ConfigError for an unknown backend, or an address without the ray backend."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"--backend must be one of {BACKENDS}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ConfigError(f"--address {address!r} is a Ray cluster's address: add --backend ray, or drop --address "
+                          f"to run on this machine's {backend} workers")
+
+
 def run_jobs(jobs: Sequence[Job], on_done: OnDone, *, backend: str = "local", workers: int = 1,
              address: str | None = None, on_failed: OnFailed | None = None, timeout: float | None = None) -> None:
     """Run ``jobs`` on ``backend``; ``on_failed`` defaults to raising the failure in the driver
     (the other jobs are then stopped). ``timeout`` (seconds per job) is for the local backend."""
-    if backend not in BACKENDS:
-        raise ConfigError(f"--backend must be one of {BACKENDS}, got {backend!r}")
+    check_backend(backend, address)
     if backend == "ray" and timeout:
         raise ConfigError("--cell-timeout (cell_timeout) applies to the local backend; on Ray drop it "
                           "(--cell-timeout 0 overrides a suite's)")
