@@ -27,10 +27,7 @@ from alice_il.algorithms.fit import STANDARDIZE
 from alice_il.experiments import runner
 from alice_il.experiments.config import RunConfig, from_dict
 from alice_il.experiments.presets import apply_preset, preset_names
-from alice_il.experiments.runner import TIMING_FIELDS, run_cell
-
-#: row fields that record how long things took or how the work was grouped, not what was computed
-TIMING = set(TIMING_FIELDS) | {"gail_wall_s"}
+from alice_il.experiments.runner import is_timing, run_cell
 
 #: the run seed under test and the groups it is run in: alone, a pair (first and last), several
 SEED = 2
@@ -54,7 +51,7 @@ MIN_DEMOS = {"dart": 4}
 
 
 def results(row: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in row.items() if k not in TIMING}
+    return {k: v for k, v in row.items() if not is_timing(k)}
 
 
 def _tensors(policy: Any) -> list[np.ndarray]:

@@ -16,19 +16,17 @@ from alice_il.algorithms.gail import GailConfig, _view_env
 from alice_il.data import collect_demos
 from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig
-from alice_il.experiments.runner import TIMING_FIELDS, run_cell
+from alice_il.experiments.runner import is_timing, run_cell
 from alice_il.policies import PolicyConfig
 from alice_il.types import Policy
 
-#: GAIL's own wall time is a timing field too (the runner's TIMING_FIELDS cannot list a plug-in's)
-TIMING = set(TIMING_FIELDS) | {"gail_wall_s"}
 TINY = {"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2, "disc_steps": 2, "disc_batch": 32}
 BASE = RunConfig(env="CartPole-v1", algo="gail", demos=3, steps=100, eval_episodes=3, heldout=1, hidden=(16,),
                  params=TINY)
 
 
 def results(row: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in row.items() if k not in TIMING}
+    return {k: v for k, v in row.items() if not is_timing(k)}
 
 
 def test_config_is_checked() -> None:

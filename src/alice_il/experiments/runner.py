@@ -267,9 +267,15 @@ def reference_returns(cfg: RunConfig, expert: Any, space: Space, store: Store | 
 TIMING_FIELDS = ("wall_s", "group_train_s", "group_size", "platform")
 
 
+def is_timing(key: str) -> bool:
+    """A timing field: one of ``TIMING_FIELDS`` or an algorithm's own ``*_wall_s`` row info
+    (GAIL's ``gail_wall_s``): it may differ between two runs of one row."""
+    return key in TIMING_FIELDS or key.endswith("_wall_s")
+
+
 def same_results(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
     """The result fields in which two rows of one key differ (empty: the row reproduced)."""
-    keys = (set(a) | set(b)) - set(TIMING_FIELDS) - {"stale", "reused_from"}
+    keys = {k for k in set(a) | set(b) if not is_timing(k)} - {"stale", "reused_from"}
     return sorted(k for k in keys if json_ready(a.get(k)) != json_ready(b.get(k)))
 
 

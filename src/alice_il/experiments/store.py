@@ -331,15 +331,15 @@ def export_rows(entries: list[tuple[str, dict[str, Any], list[str]]], path: str 
 def row_digest(row: dict[str, Any]) -> str:
     """A row's content hash, written into the row as ``row_digest`` when it is made
     (``runner._run_seeds``): ``stable_hash`` of the row as stored (strict JSON) without
-    ``row_digest`` itself and the timing fields (``runner.TIMING_FIELDS``: how long the work took and
+    ``row_digest`` itself and the timing fields (``runner.is_timing``: how long the work took and
     on which machine, which differ when a row reproduces), so two rows that reproduce each other
     carry the same digest and an edit of any metric, config value, label or provenance field
     changes it. A check against edits and damage, not a signature: whoever edits a row on purpose
     can recompute it."""
-    from alice_il.experiments.runner import TIMING_FIELDS
+    from alice_il.experiments.runner import is_timing
 
-    skip = {*TIMING_FIELDS, "row_digest", "stale", "reused_from"}
-    body = json.loads(json.dumps(json_ready({k: v for k, v in row.items() if k not in skip})))
+    skip = {"row_digest", "stale", "reused_from"}
+    body = json.loads(json.dumps(json_ready({k: v for k, v in row.items() if k not in skip and not is_timing(k)})))
     return stable_hash(body, n=20)
 
 
