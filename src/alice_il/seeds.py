@@ -1,9 +1,10 @@
 """Named seed streams: every random choice of a run derives from (run seed, stream name, indices).
 
-One place instead of magic offsets (the old ``1,000,000·(s+1)`` demonstration seeds collided
-with the evaluation base ``2,000,000,000 + 100,000·s`` at s = 1999). A stream is a NumPy
-``SeedSequence`` over ``[seed, stream id, *indices]``; different names, seeds or indices give
-statistically independent streams, and the same ones give the same numbers on any machine.
+One place for every seed, so no two uses can meet (ad-hoc offsets do: demonstration seeds
+``1,000,000·(s+1)`` and an evaluation base ``2,000,000,000 + 100,000·s`` collide at s = 1999).
+A stream is a NumPy ``SeedSequence`` over ``[seed, stream id, *indices]``; different names,
+seeds or indices give statistically independent streams, and the same ones give the same
+numbers on any machine.
 
 * ``reset_seed(seed, name, *idx)``: a base reset seed for a roll-out (episode i of a roll-out
   resets with ``base + i``; the bases are 31-bit, so episodes of different streams do not meet

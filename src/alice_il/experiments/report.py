@@ -132,7 +132,7 @@ def _interval(values: tuple[float, ...], level: float, seed: int) -> CI:
 
 
 def bootstrap_ci(x: Any, n_boot: int = N_RESAMPLES, seed: int = 0, level: float = LEVEL) -> tuple[float, float]:
-    """(lo, hi) of ``interval`` (kept for callers of the former percentile bootstrap; ``n_boot`` unused)."""
+    """(lo, hi) of ``interval`` (``n_boot`` is ignored)."""
     c = interval(x, level, seed)
     return c.lo, c.hi
 

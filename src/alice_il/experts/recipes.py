@@ -176,20 +176,21 @@ RECIPES: dict[str, dict[str, Any]] = {
     # RL-Zoo trains for 1e6 steps; the 5.5e5 checkpoint already scores ~3,500 on every episode.
     # [128, 128] instead of SB3's [400, 300]: 124 vs 55 env steps/s here (see docs/experts.md)
     "Hopper-v5": _td3_mujoco("Hopper-v3", 550_000, ", n_timesteps 1e6 -> 5.5e5"),
-    # RL-Zoo's 1e6 steps. Not shipped yet: 4e5 steps gave 2,096 (< 3,000) and the 4.5e5-5.5e5
-    # checkpoints swing between 1,400 and 2,500; a paused run of this recipe resumes from
-    # data/experts/Ant-v5-<hash>/checkpoint (docs/experts.md)
+    # RL-Zoo's 1e6 steps. No Ant-v5 expert ships: this recipe's checkpoints score 2,096 at 4e5 steps
+    # and swing between 1,400 and 2,500 from 4.5e5 to 5.5e5 (docs/experts.md); the benchmark's Ant
+    # is alice_il/AntNoContact-v5
     "Ant-v5": _td3_mujoco("Ant-v3", 1_000_000, ""),
-    # The shipped Walker2d expert (since 2026-12-19): SBX CrossQ, CANDIDATES' 1e6-step run stopped at
-    # its 6e5 checkpoint (three legs; the TD3 recipe it replaced fell in 8 of 50 episodes)
+    # The shipped Walker2d expert: SBX CrossQ, the 1e6-step run of CROSSQ_WALKER2D stopped at its 6e5
+    # checkpoint (4,418.5 ± 14.8 over 50 episodes, no falls; docs/experts.md)
     "Walker2d-v5": _crossq_mujoco("Walker2d-v4", 600_000, [256, 256], ", n_timesteps 1e6 -> 6e5"),
-    # Ant-v5 without the contact forces in the observation (alice_il.envs.mujoco). The shipped expert
-    # (since 2026-12-20): SBX CrossQ, CANDIDATES' 1e6-step run stopped at its 2.5e5 checkpoint (one leg);
-    # the TD3 recipe it replaced (1e6 steps, 2,999.5, ~3 falls in 50) is TD3_ANT_NO_CONTACT
+    # Ant-v5 without the contact forces in the observation (alice_il.envs.mujoco). The shipped expert:
+    # SBX CrossQ, the 1e6-step run of CANDIDATES' recipe stopped at its 2.5e5 checkpoint (5,409.2 ±
+    # 444.8 over 50 episodes, no falls; docs/experts.md)
     "alice_il/AntNoContact-v5": _crossq_mujoco("Ant-v4", 250_000, [256, 256], ", n_timesteps 1e6 -> 2.5e5"),
 }
 
-#: The replaced AntNoContact recipe (TD3, RL-Zoo's Ant-v3 setting; shipped 2026-12-15 to 2026-12-20).
+#: TD3 for AntNoContact, RL-Zoo's Ant-v3 setting: 2,999.5 ± 314.2 after 1e6 steps, about 3 falls in
+#: 50 episodes (docs/experts.md); the CrossQ recipe of ``RECIPES`` scores higher and never falls.
 TD3_ANT_NO_CONTACT = _td3_mujoco("Ant-v3", 1_000_000, "")
 
 
@@ -245,14 +246,13 @@ PAPER_DQN: dict[str, Any] = {
 }
 
 
-#: Candidate recipes being trained (docs/experts.md, "MuJoCo tier"): SBX CrossQ with a [256, 256]
-#: critic (RL-Zoo's [2048, 2048] runs at < 10 env steps/s on one core here). Pass as
-#: ``train_expert(env, recipe=CANDIDATES[env])``; ``RECIPES`` takes one over when it ships.
+#: Candidate recipes for better experts (docs/experts.md, "MuJoCo tier"): longer runs than the
+#: shipped experts'; SBX CrossQ with a [256, 256] critic (RL-Zoo's [2048, 2048] runs at < 10 env
+#: steps/s on one core here). Pass as ``train_expert(env, recipe=CANDIDATES[env])``.
 CANDIDATES: dict[str, dict[str, Any]] = {
-    # since 2026-12-21: SBX TD3 [128, 128] (288 env steps/s here against CrossQ's 78) for 3e6 steps,
-    # the budget at which TD3 reaches the paper's Walker2d return; the CrossQ run plateaued at 4.4-4.5k.
-    # Run to 1.1e6 on 2026-12-21: flat at 3.7-3.9k (no falls) from 5e5 on, below the shipped CrossQ;
-    # stopped, not shipped (docs/experts.md, "Live state")
+    # SBX TD3 [128, 128] (288 env steps/s here against CrossQ's 78) for 3e6 steps, the budget at which
+    # TD3 reaches the paper's Walker2d return (CROSSQ_WALKER2D levels off at 4.4-4.5k). Its run to
+    # 1.1e6 steps stays at 3.7-3.9k (no falls) from 5e5 on, below the shipped CrossQ (docs/experts.md)
     "Walker2d-v5": {
         **_td3_mujoco("Walker2d-v3", 3_000_000, ""),
         "algo": "sbx_td3",
@@ -263,6 +263,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "alice_il/AntNoContact-v5": _crossq_mujoco("Ant-v4", 1_000_000, [256, 256], ""),
 }
 
-#: The CrossQ Walker2d candidate (2026-12-17 to 12-20): stopped at 6e5 steps (shipped, 4,418.5), worse
-#: past it; its committed 6e5 resume checkpoint is replaced when the TD3 run commits one.
+#: The 1e6-step CrossQ Walker2d recipe: its 6e5 checkpoint is the shipped expert
+#: (``RECIPES["Walker2d-v5"]``), its later checkpoints score lower and fall (docs/experts.md); the
+#: committed resume checkpoint of Walker2d-v5 resumes this run at 6e5 steps.
 CROSSQ_WALKER2D = _crossq_mujoco("Walker2d-v4", 1_000_000, [256, 256], "")

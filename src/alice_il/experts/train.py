@@ -54,7 +54,8 @@ def is_sbx(recipe: dict[str, Any] | None) -> bool:
 def library_versions(recipe: dict[str, Any] | None = None) -> dict[str, str]:
     """Versions that can change a trained expert (part of the cache key); read without importing SB3.
 
-    SBX recipes also record sbx-rl, jax, flax and optax (SB3-only recipes keep their old keys).
+    SBX recipes also record sbx-rl, jax, flax and optax; SB3 recipes do not, so their keys do not
+    depend on whether the ``train`` extra is installed.
     """
     versions = {
         "torch": torch.__version__,

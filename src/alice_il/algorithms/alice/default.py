@@ -1,30 +1,27 @@
 """**ALICE**, the recommended default: ALICE-Cov iterative (the paper's Algorithm 1) with α chosen
-per seed by validation from {0, 0.5, 1}, refits from scratch, a coverage gate, and (revision 4)
-the forward variant as one more candidate; zero expert queries, the same configuration for every task.
+per seed by validation from {0, 0.5, 1}, refits from scratch, a coverage gate, a refit of the choice
+on every demonstration, and the forward variant as one more candidate; zero expert queries, the
+same configuration for every task.
 
-Why this one (docs/alice-cov.md, "The recommended default"): in the regime benchmark no ALICE
-variant at a fixed setting won on every task, and the ones that won most lost heavily to BC
-somewhere. The paper's own prescription — tune α on validation, α = 0 (BC's weights) among the
-candidates — is the only one with a fallback to BC built in: each seed keeps the candidate whose
-returned iterate has the lowest importance-weighted held-out loss, which needs neither the reward
-nor an expert query. On the calibration seeds two more settings were needed for that fallback to
-hold: refits from the BC start's initialisation (``warm_start = False``: with uniform weights every
-iterate is then the BC start, so α = 0 is BC), and the coverage gate (``min_coverage = 0.5``: when
-the demonstrations do not cover the BC start's own states — the Hard regime, where the theory
-says reweighting cannot help and the held-out criterion is blind — the seed returns the BC start).
-Revision 3 (``refit_all = True``, after the first confirmation block): the 20% of trajectories
-held out for the choice cost the returned policy data — on the Easy yellow light even α = 0
-seeds returned a BC fitted on 80% of the demonstrations, below the library's BC — so the chosen
-candidate is fitted again on all of them (α = 0 or the gate: exactly the library's BC).
-Revision 4 (``forward_candidate = True``, the default since its confirmation on seeds 1030-1039:
-Goldilocks above BC on all three classic presets, Easy never significantly below, Hard = BC by the
-gate; docs/alice-cov.md): ALICE-Cov forward
-(one policy per time step, α = 1, its library defaults, fitted on the same 80%) joins the
-candidates. Both it and the seed's α choice (as fitted on the 80%) are scored from their own
-roll-outs (``_Scorer``); by default (``candidate_criterion = "coverage_t"``, chosen on the
-calibration seeds) the forward policy wins a seed when its roll-outs' (state, t / T) rows are more
-often inside the demonstrations' support, never past the coverage gate; a forward win is fitted
-again on all demonstrations.
+Why these settings (the measurements: docs/alice-cov.md, "The recommended default"): in the
+regime benchmark no ALICE variant at a fixed setting wins on every task, and the ones that win
+most lose heavily to BC somewhere. The paper's own prescription — tune α on validation, α = 0
+(BC's weights) among the candidates — is the only one with a fallback to BC built in: each seed
+keeps the candidate whose returned iterate has the lowest importance-weighted held-out loss,
+which needs neither the reward nor an expert query. Two settings make that fallback hold: refits
+from the BC start's initialisation (``warm_start = False``: with uniform weights every iterate is
+then the BC start, so α = 0 is BC), and the coverage gate (``min_coverage = 0.5``: when the
+demonstrations do not cover the BC start's own states — the Hard regime, where the theory says
+reweighting cannot help and the held-out criterion is blind — the seed returns the BC start).
+The choice is made on the 80% of the trajectories that are not held out for the criterion;
+``refit_all = True`` then fits the chosen candidate again on all of them, so the held-out share
+costs the returned policy no data (α = 0 or the gate: exactly the library's BC).
+``forward_candidate = True`` adds ALICE-Cov forward (one policy per time step, α = 1, its library
+defaults, fitted on the same 80%) to the candidates. Both it and the seed's α choice (as fitted
+on the 80%) are scored from their own roll-outs (``_Scorer``); by default
+(``candidate_criterion = "coverage_t"``) the forward policy wins a seed when its roll-outs'
+(state, t / T) rows are more often inside the demonstrations' support, never past the coverage
+gate; a forward win is fitted again on all demonstrations.
 """
 
 from __future__ import annotations
