@@ -71,17 +71,17 @@ class AliceConfig(IterativeConfig):
     refit_all: bool = True
     """The chosen candidate fitted again on all demonstrations (the BC start: the library's BC)."""
     forward_candidate: bool = True
-    """Revision 4: ALICE-Cov forward (α = 1, its defaults) as one more candidate, scored against the
-    α choice (module docstring); false gives revision 3 (α by validation only)."""
+    """ALICE-Cov forward (α = 1, its defaults) as one more candidate, scored against the α choice
+    (module docstring); false: α by validation only."""
     forward_options: dict = field(default_factory=dict)
     """Overrides of the forward candidate's ``ForwardConfig`` settings (e.g. {"episodes": 10})."""
     candidate_criterion: str = "coverage_t"
     """How the forward candidate and the α choice are compared: the weighted held-out action
     disagreement ("error") or base loss ("loss") on each candidate's own roll-out ratio, or the
-    same with a time-aware ratio ("error_t", "loss_t"); or "coverage_t" (chosen on the calibration
-    seeds, docs/alice-cov.md): the higher coverage of the candidate's roll-out (state, t / T) rows
-    by the demonstrations' support wins; or "coverage_h": the same count of covered rows over the
-    steps the expert always reached (an episode that ends before the seed's shortest demonstration
+    same with a time-aware ratio ("error_t", "loss_t"); or "coverage_t" (the default; its
+    measurements: docs/alice-cov.md): the higher coverage of the candidate's roll-out
+    (state, t / T) rows by the demonstrations' support wins; or "coverage_h": the same count of
+    covered rows over the steps the expert always reached (an episode that ends before the seed's shortest demonstration
     counts its missing steps as uncovered, so a candidate that falls early gains nothing by it)."""
 
     def check(self) -> None:

@@ -137,9 +137,8 @@ class FAILConfig:
     """Continuous actions, the BC start FAIL refits (it needs π(a|s)): bc (the library's BC, MSE head,
     given a Gaussian head of the same mean and a constant std per action dimension, its residual on
     the demonstrations; a member that keeps its start returns that BC policy itself, so its row is
-    BC's) | nll (a Gaussian head fitted by NLL, the rule before 2026-12-21: its mean fits the
-    expert's actions worse, 2.5 times BC's action distance on Hopper). Chosen on calibration seeds
-    0-2 of three MuJoCo presets (docs/alice-fail.md, "The continuous start")."""
+    BC's) | nll (a Gaussian head fitted by NLL: its mean fits the expert's actions worse, 2.5 times
+    BC's action distance on Hopper). The two compared: docs/alice-fail.md, "The continuous start"."""
     bc: BCConfig = field(default_factory=BCConfig)
     """The learner class and the BC start's optimisation settings (set by the caller)."""
 
