@@ -24,7 +24,7 @@ from alice_il.data import datasets as ds
 from alice_il.data import rollout, save_demos
 from alice_il.experts import ExpertError
 from alice_il.experts.load import TRUST_ENV
-from alice_il.experts.train import SB3_CHECKPOINT_PICKLES, check_resume_consent
+from alice_il.experts.training.train import SB3_CHECKPOINT_PICKLES, check_resume_consent
 from alice_il.types import ConfigError
 
 EVIL_ENV = "evilmod:Env-v0"
@@ -79,8 +79,8 @@ def no_trust(monkeypatch):
 
 def sb3_checkpoint(data: pathlib.Path) -> pathlib.Path:
     """The checkpoint folder `alice-il expert train CartPole-v1` resumes from, marked complete."""
-    from alice_il.experts.recipes import resolve_recipe
-    from alice_il.experts.train import cache_key
+    from alice_il.experts.training.recipes import resolve_recipe
+    from alice_il.experts.training.train import cache_key
 
     rec = resolve_recipe("CartPole-v1")
     ckpt = data / "experts" / f"CartPole-v1-{cache_key('CartPole-v1', rec, int(rec['seed']), 50)}" / "checkpoint"

@@ -60,10 +60,12 @@ def test_shipped_experts_load_without_sb3() -> None:
         "for env_id in shipped_experts():\n"
         "    e = load_expert(None, env_id)\n"
         "    e.label(np.zeros((3, *e.space.obs_shape), np.float32))\n"
-        "print(sorted(m for m in sys.modules if m.startswith('stable_baselines3')))\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('stable_baselines3', 'sbx', 'jax'))))\n"
+        "print(sorted(m for m in sys.modules if m.startswith('alice_il.experts.training.')))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+    # neither SB3 nor the trainer is imported; the recipe tables are (alice_il.experts.RECIPES)
+    assert out.stdout.strip().splitlines()[-2:] == ["[]", "['alice_il.experts.training.recipes']"]
 
 
 @pytest.mark.parametrize("env_id", BENCHMARK)
@@ -152,7 +154,7 @@ def _fresh(algo: str, env_id: str, normalize: bool = False):
     ],
 )
 def test_exported_forward_matches_sb3_predict(tmp_path, algo: str, env_id: str, normalize: bool) -> None:
-    from alice_il.experts.train import export_model
+    from alice_il.experts.training.train import export_model
 
     model = _fresh(algo, env_id, normalize)
     card = export_model(model, tmp_path, env_id=env_id, eval_episodes=1)
@@ -281,8 +283,8 @@ def test_train_expert_caches_and_exports(tmp_path, monkeypatch) -> None:
 @pytest.mark.slow
 def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None:
     from alice_il.experts import _sb3
-    from alice_il.experts.recipes import resolve_recipe
-    from alice_il.experts.train import cache_key
+    from alice_il.experts.training.recipes import resolve_recipe
+    from alice_il.experts.training.train import cache_key
 
     monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
     recipe = {**resolve_recipe("CartPole-v1", TINY), "seed": 0}
@@ -302,8 +304,8 @@ def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None
 
 
 def test_sbx_recipes_resolve_and_need_the_train_extra(tmp_path, monkeypatch) -> None:
-    from alice_il.experts.recipes import CANDIDATES, resolve_recipe
-    from alice_il.experts.train import cache_key, is_sbx, library_versions
+    from alice_il.experts.training.recipes import CANDIDATES, resolve_recipe
+    from alice_il.experts.training.train import cache_key, is_sbx, library_versions
 
     for env_id, rec in CANDIDATES.items():
         r = resolve_recipe(env_id, rec)
@@ -325,9 +327,9 @@ def test_sbx_td3_and_sac_actors_export(algo) -> None:
     """SAC and TD3 keep the actor's parameters under flax's "params" key (CrossQ does not); the
     exported actor still matches SBX's deterministic predict."""
     pytest.importorskip("sbx")
-    from alice_il.experts import _sbx
     from alice_il.experts.core import mlp_forward
-    from alice_il.experts.recipes import resolve_recipe
+    from alice_il.experts.training import _sbx
+    from alice_il.experts.training.recipes import resolve_recipe
 
     rec = resolve_recipe("Pendulum-v1", {
         "algo": algo, "n_timesteps": 300,
@@ -349,9 +351,10 @@ def test_sbx_checkpoint_round_trip_and_folded_export(tmp_path) -> None:
     pytest.importorskip("sbx")
     from safetensors.numpy import load_file
 
-    from alice_il.experts import _sb3, _sbx
+    from alice_il.experts import _sb3
     from alice_il.experts.core import mlp_forward
-    from alice_il.experts.recipes import resolve_recipe
+    from alice_il.experts.training import _sbx
+    from alice_il.experts.training.recipes import resolve_recipe
 
     rec = resolve_recipe("Pendulum-v1", {
         "algo": "sbx_crossq", "n_timesteps": 600,

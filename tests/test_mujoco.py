@@ -97,7 +97,7 @@ def test_recipe_action_noise_becomes_sb3_normal_noise() -> None:
     from stable_baselines3.common.noise import NormalActionNoise
 
     from alice_il.experts import ExpertError, _sb3
-    from alice_il.experts.recipes import resolve_recipe
+    from alice_il.experts.training.recipes import resolve_recipe
 
     hp = {"buffer_size": 100, "noise_type": "normal", "noise_std": 0.3}
     rec = resolve_recipe("Pendulum-v1", {"algo": "td3", "hyperparams": hp})

@@ -290,11 +290,15 @@ def test_workers_exit_when_bench_is_killed(tmp_path: Path) -> None:
 
 
 def test_expert_training_code_is_in_no_row_digest() -> None:
-    """Training an expert (train.py, recipes.py, the SBX learners in _sbx.py) changes no row: a row
-    names its expert by the weights' digest, so editing the trainer must not invalidate the store."""
+    """Training an expert (``experts/training/``: recipes, the trainer, the SBX learners; and its
+    entry points train.py and recipes.py) changes no row: a row names its expert by the weights'
+    digest, so editing the trainer must not invalidate the store."""
     from alice_il.experiments.provenance import PACKAGE, algorithm_sources
 
+    training = {f.relative_to(PACKAGE).as_posix() for f in (PACKAGE / "experts" / "training").rglob("*.py")}
+    assert {"experts/training/train.py", "experts/training/recipes.py", "experts/training/_sbx.py"} <= training
     for algo in (None, "bc", "alice-fail"):
         used = {f.relative_to(PACKAGE).as_posix() for f in algorithm_sources(algo)}
-        assert not used & {"experts/train.py", "experts/recipes.py", "experts/_sbx.py"}
+        assert not used & (training | {"experts/train.py", "experts/recipes.py"})
         assert "experts/_sb3.py" in used  # SB3 .zip experts are loaded through it at row time
+        assert "experts/exported.py" in used and "experts/__init__.py" in used

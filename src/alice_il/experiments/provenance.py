@@ -35,7 +35,8 @@ from alice_il.types import Trajectory
 
 PACKAGE = Path(__file__).resolve().parents[1]
 
-#: Source files that cannot change a row's numbers (paths relative to the package).
+#: Source files that cannot change a row's numbers (paths relative to the package; a path ending
+#: in "/" names every file under that folder).
 NOT_RESULT_AFFECTING = frozenset({
     "cli.py",
     "experiments/bench.py",
@@ -44,9 +45,9 @@ NOT_RESULT_AFFECTING = frozenset({
     "experiments/store.py",
     "experiments/provenance.py",
     "experiments/presets.py",
-    "experts/train.py",
-    "experts/recipes.py",
-    "experts/_sbx.py",  # SBX (JAX) expert training only; imported by train.py alone
+    "experts/train.py",  # the entry point of expert training
+    "experts/recipes.py",  # the recipe tables, re-exported
+    "experts/training/",  # expert training: recipes, the trainer, the SBX backend
 })
 
 #: The module that makes every row (its imports count for every algorithm).
@@ -69,7 +70,11 @@ def library_versions() -> dict[str, str | None]:
 def result_sources(root: Path = PACKAGE) -> list[Path]:
     """The package's result-affecting source files, sorted."""
     files = sorted(root.rglob("*.py"))
-    return [f for f in files if f.relative_to(root).as_posix() not in NOT_RESULT_AFFECTING]
+    return [f for f in files if not _not_result_affecting(f.relative_to(root).as_posix())]
+
+
+def _not_result_affecting(path: str) -> bool:
+    return path in NOT_RESULT_AFFECTING or any(path.startswith(p) for p in NOT_RESULT_AFFECTING if p.endswith("/"))
 
 
 @functools.cache

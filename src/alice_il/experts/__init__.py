@@ -2,8 +2,9 @@
 
 * ``load_expert(spec, env_id)``: the shipped expert (``None`` / ``"zoo"``), an exported
   directory, an SB3 ``.zip``, or a scripted ``module:attr`` callable.
-* ``train_expert(env_id)``: train with SB3 from ``RECIPES[env_id]``, export to safetensors +
-  JSON card, cache under the data folder.
+* ``train_expert(env_id)``: train with SB3 (or SBX) from ``RECIPES[env_id]``, export to
+  safetensors + JSON card, cache under the data folder (``alice_il.experts.training``, imported
+  on the first call).
 * Shipped experts live in ``alice_il/experts/zoo/<env_id>/`` and load without SB3.
 
 See docs/experts.md for the format, the recipes and the measured returns.
