@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -301,6 +302,19 @@ def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None
     assert card["env_steps"] >= 256 and card["train_wall_s"] >= 1.0
     # the final checkpoint is kept, at the exported model's step count, so a longer recipe can resume
     assert json.loads((ckpt / "meta.json").read_text())["num_timesteps"] == card["env_steps"]
+
+
+def test_the_committed_resume_checkpoint_is_where_train_expert_looks() -> None:
+    """resume/experts/ (outside the package) holds the CrossQ Walker2d run's state, found by
+    ``resume_dir`` and named by the recipe ``CROSSQ_WALKER2D`` resolves to."""
+    import alice_il
+    from alice_il.experts.training.recipes import CROSSQ_WALKER2D, resolve_recipe
+    from alice_il.experts.training.train import resume_dir
+
+    ckpt = resume_dir("Walker2d-v5")
+    assert Path(alice_il.__file__).resolve().parent not in ckpt.parents and (ckpt / "state.safetensors").stat().st_size > 1_000_000
+    meta = json.loads((ckpt / "meta.json").read_text())
+    assert meta["recipe"] == resolve_recipe("Walker2d-v5", CROSSQ_WALKER2D) and meta["num_timesteps"] == 600_000
 
 
 def test_sbx_recipes_resolve_and_need_the_train_extra(tmp_path, monkeypatch) -> None:
