@@ -94,9 +94,16 @@ def test_bench_writes_report_and_resumes(tmp_path, capsys, monkeypatch):
         '[[grid]]\nenv = "CartPole-v1"\nalgo = ["expert", "bc"]\n'
     )
     out = tmp_path / "out"
+    capsys.readouterr()
     assert cli.main(["bench", str(suite), "--out", str(out), "--quiet", "--workers", "1"]) == 0
     report = (out / "report.md").read_text()
     assert "| CartPole-v1 | default | 4 | bc | 2 |" in report and "95% CI" in report
+    # the terminal gets the summary (one setting: the results table) and the report's path
+    printed = capsys.readouterr().out
+    assert "| CartPole-v1 | default | 4 | bc | 2 |" in printed and "## What was run" not in printed
+    assert printed.rstrip().endswith(f"Full report: {out / 'report.md'}")
+    assert cli.main(["bench", str(suite), "--out", str(out), "--quiet", "--report-only", "--full"]) == 0
+    assert capsys.readouterr().out == (out / "report.md").read_text() + "\n"  # --full: the report as written
     assert (out / "results.csv").read_text().count("\n") == 5  # header + 2 cells × 2 seeds
     assert (out / "returns.png").stat().st_size > 1000 and (out / "mismatch.png").exists()
 

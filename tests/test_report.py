@@ -375,3 +375,37 @@ def test_the_candidates_table_scores_each_rule_by_its_picks_on_the_80_percent_fi
     assert refit[8].startswith("+50.0 [") and refit[8].endswith("(1/2)")
     assert refit[9:] == ["+0.0 — (0/1)", "+100.0 — (1/1)", "+500.0 — (1/1)"]
     assert "## ALICE's candidates" not in report.markdown([mk("bc", s, 300.0) for s in range(3)], "t")
+
+
+# -- the terminal summary (``bench`` without --full) -----------------------------------------------
+
+
+def _two_settings(n_algos: int) -> list[dict[str, Any]]:
+    algos = ("bc", "dagger")[:n_algos]
+    return [mk(a, s, 100.0 + 10 * i + s, preset=p) for i, p in enumerate((None, "cartpole/hard")) for a in algos
+            for s in range(2)]
+
+
+@pytest.mark.parametrize("case, rows, notes, table", [
+    ("settings x algorithms: the glance table", _two_settings(2), "", "## Regimes at a glance"),
+    ("one algorithm: no glance table, the results table", _two_settings(1), "", "## Results per configuration"),
+    ("bench's notes: first lines only", _two_settings(2),
+     "\n\n**Partial report** (written with `--report-only`): cells not yet run or incomplete:\n\n- a cell: 0/2 seeds",
+     "## Regimes at a glance"),
+])
+def test_the_summary_is_the_title_the_notes_and_one_table(case: str, rows: list[dict[str, Any]], notes: str,
+                                                         table: str) -> None:
+    md = report.markdown(rows, "Suite `s`", "the suite's prose" + notes)
+    text = report.summary(md)
+    assert text.startswith("# Suite `s`\n") and table in text, case
+    assert table_rows(text, table) == table_rows(md, table)  # the report's own table, whole
+    headings = [ln for ln in text.splitlines() if ln.startswith("## ")]
+    assert len(headings) == 1 and "the suite's prose" not in text and "What was run" not in text
+    if notes:
+        assert "**Partial report** (written with `--report-only`): cells not yet run or incomplete: (listed in the full report)" in text
+        assert "- a cell" not in text
+
+
+def test_a_report_without_rows_is_its_own_summary() -> None:
+    md = report.markdown([], "Suite `s`", "prose")
+    assert report.summary(md) == md

@@ -174,6 +174,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--retry-failed", action="store_true",
                    help="re-run only the jobs recorded as failed (a plain run re-runs them too, with every missing row)")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
+    b.add_argument("--full", action="store_true",
+                   help="print the whole report (default: its regimes-at-a-glance table, or its results table, "
+                        "and the report's path)")
     b.add_argument("--trust-pickle", action="store_true",
                    help="allow the SB3 .zip experts named by the suite (or --set expert=...) to be unpickled"
                         + TRUST_ENV_HELP)
@@ -392,7 +395,10 @@ def _cmd_bench(a: argparse.Namespace) -> int:
         out, failed = e.out, e
     finally:
         store.close()
-    print((out / "report.md").read_text())
+    from alice_il.experiments.report import summary
+
+    report = (out / "report.md").read_text()
+    print(report if a.full else f"{summary(report)}\nFull report: {out / 'report.md'}")
     print(f"wrote {out / 'report.md'}, {out / 'results.csv'} and plots in {out}", file=sys.stderr)
     if failed is None:
         return 0

@@ -558,7 +558,7 @@ def what_was_run(an: Analysis, wall_s: float | None = None) -> list[str]:
     counts = sorted({g.n for g in gs})
     all_seeds = sorted({s for g in gs for s in g.seeds})
     per = f"{counts[0]} per configuration" if len(counts) == 1 else f"{counts[0]}–{counts[-1]} per configuration"
-    out = ["## What was run", "",
+    out = [WHAT_WAS_RUN, "",
            f"* **{sum(g.n for g in gs)} rows, {len(gs)} configurations**; seeds {_seeds_text(all_seeds)} ({per}).",
            f"* **Budget per cell**: {_range_text(an, 'steps', _int)} optimisation steps per fit, "
            f"{_range_text(an, 'demos', _int)} demonstrations (+ {_range_text(an, 'heldout', _int)} held-out "
@@ -611,6 +611,11 @@ def _caption(text: str, methods: Iterable[str]) -> list[str]:
     return [f"*{text} 95% CI: {how}. ⚠: fewer than {MIN_SEEDS} seeds.*", ""]
 
 
+#: Section headings of a report (``markdown``) that ``summary`` looks for.
+WHAT_WAS_RUN, ABOUT, RESULTS, GLANCE = ("## What was run", "## About this suite", "## Results per configuration",
+                                        "## Regimes at a glance")
+
+
 def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall_s: float | None = None) -> str:
     an = Analysis(rows)
     out = [f"# {title}", ""]
@@ -618,9 +623,9 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
         return "\n".join(out + [description, "", "No rows."]) + "\n"
     out += what_was_run(an, wall_s)
     if description:
-        out += ["", "## About this suite", "", "*As written in the suite file; the settings actually run are listed above.*",
+        out += ["", ABOUT, "", "*As written in the suite file; the settings actually run are listed above.*",
                 "", description.strip()]
-    out += ["", "## Results per configuration", ""]
+    out += ["", RESULTS, ""]
     continuous = _has_action_distance(an.groups)
     lines, methods = [], []
     for g in an.groups:
@@ -647,6 +652,27 @@ def markdown(rows: list[dict[str, Any]], title: str, description: str = "", wall
     out += _aggregates(an)
     out += _plots_section(an)
     return "\n".join(out) + "\n"
+
+
+def summary(report: str) -> str:
+    """A report's compact form, for a terminal: its title, the notes ``bench`` adds to the suite's
+    description (stale rows, a partial report, failed jobs: their first line), and its "Regimes at a
+    glance" table — or, in a report without one (one setting or one algorithm), its "Results per
+    configuration" table. A report with neither (no rows) is returned whole."""
+    sections: dict[str, list[str]] = {"": []}
+    heading = ""
+    for line in report.rstrip("\n").split("\n"):
+        if line.startswith("## "):
+            heading = line
+            sections[heading] = []
+        sections[heading].append(line)
+    table = next((lines for h, lines in sections.items() if h.startswith(GLANCE)), sections.get(RESULTS))
+    if table is None:
+        return report
+    notes = [line + (" (listed in the full report)" if line.endswith(":") else "")
+             for line in sections.get(ABOUT, []) if line.startswith("**")]
+    title = [line for line in sections[""] if line]
+    return "\n".join([*title, "", *(notes + [""] if notes else []), *table]).rstrip() + "\n"
 
 
 _DIST_TEXT = (" Continuous actions also get the graded companion of the thresholded mismatch, the action distance: "
@@ -706,7 +732,7 @@ def pivot(an: Analysis) -> list[str]:
                          + dist + (" ⚠" if gc.n < MIN_SEEDS else ""))
         lines.append("| " + " | ".join([*s, regime, *cells]) + " |")
     head = ["env", "setting", *an.extra, "regime", *algos]
-    return (["", f"## Regimes at a glance ({demos} demonstrations)", ""]
+    return (["", f"{GLANCE} ({demos} demonstrations)", ""]
             + _caption("The regime is the preset's; under it, `alice-il diagnose`'s verdict on the preset (3 BC seeds on "
                        "one demonstration set) where it was run. "
                        "Normalised score (random = 0, expert = 1) and on-policy mismatch (mm), mean [95% CI] over seeds"
