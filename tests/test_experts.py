@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -60,10 +61,12 @@ def test_shipped_experts_load_without_sb3() -> None:
         "for env_id in shipped_experts():\n"
         "    e = load_expert(None, env_id)\n"
         "    e.label(np.zeros((3, *e.space.obs_shape), np.float32))\n"
-        "print(sorted(m for m in sys.modules if m.startswith('stable_baselines3')))\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('stable_baselines3', 'sbx', 'jax'))))\n"
+        "print(sorted(m for m in sys.modules if m.startswith('alice_il.experts.training.')))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+    # neither SB3 nor the trainer is imported; the recipe tables are (alice_il.experts.RECIPES)
+    assert out.stdout.strip().splitlines()[-2:] == ["[]", "['alice_il.experts.training.recipes']"]
 
 
 @pytest.mark.parametrize("env_id", BENCHMARK)
@@ -152,7 +155,7 @@ def _fresh(algo: str, env_id: str, normalize: bool = False):
     ],
 )
 def test_exported_forward_matches_sb3_predict(tmp_path, algo: str, env_id: str, normalize: bool) -> None:
-    from alice_il.experts.train import export_model
+    from alice_il.experts.training.train import export_model
 
     model = _fresh(algo, env_id, normalize)
     card = export_model(model, tmp_path, env_id=env_id, eval_episodes=1)
@@ -281,8 +284,8 @@ def test_train_expert_caches_and_exports(tmp_path, monkeypatch) -> None:
 @pytest.mark.slow
 def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None:
     from alice_il.experts import _sb3
-    from alice_il.experts.recipes import resolve_recipe
-    from alice_il.experts.train import cache_key
+    from alice_il.experts.training.recipes import resolve_recipe
+    from alice_il.experts.training.train import cache_key
 
     monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
     recipe = {**resolve_recipe("CartPole-v1", TINY), "seed": 0}
@@ -301,9 +304,22 @@ def test_training_resumes_from_checkpoint(tmp_path, monkeypatch, capsys) -> None
     assert json.loads((ckpt / "meta.json").read_text())["num_timesteps"] == card["env_steps"]
 
 
+def test_the_committed_resume_checkpoint_is_where_train_expert_looks() -> None:
+    """resume/experts/ (outside the package) holds the CrossQ Walker2d run's state, found by
+    ``resume_dir`` and named by the recipe ``CROSSQ_WALKER2D`` resolves to."""
+    import alice_il
+    from alice_il.experts.training.recipes import CROSSQ_WALKER2D, resolve_recipe
+    from alice_il.experts.training.train import resume_dir
+
+    ckpt = resume_dir("Walker2d-v5")
+    assert Path(alice_il.__file__).resolve().parent not in ckpt.parents and (ckpt / "state.safetensors").stat().st_size > 1_000_000
+    meta = json.loads((ckpt / "meta.json").read_text())
+    assert meta["recipe"] == resolve_recipe("Walker2d-v5", CROSSQ_WALKER2D) and meta["num_timesteps"] == 600_000
+
+
 def test_sbx_recipes_resolve_and_need_the_train_extra(tmp_path, monkeypatch) -> None:
-    from alice_il.experts.recipes import CANDIDATES, resolve_recipe
-    from alice_il.experts.train import cache_key, is_sbx, library_versions
+    from alice_il.experts.training.recipes import CANDIDATES, resolve_recipe
+    from alice_il.experts.training.train import cache_key, is_sbx, library_versions
 
     for env_id, rec in CANDIDATES.items():
         r = resolve_recipe(env_id, rec)
@@ -325,9 +341,9 @@ def test_sbx_td3_and_sac_actors_export(algo) -> None:
     """SAC and TD3 keep the actor's parameters under flax's "params" key (CrossQ does not); the
     exported actor still matches SBX's deterministic predict."""
     pytest.importorskip("sbx")
-    from alice_il.experts import _sbx
     from alice_il.experts.core import mlp_forward
-    from alice_il.experts.recipes import resolve_recipe
+    from alice_il.experts.training import _sbx
+    from alice_il.experts.training.recipes import resolve_recipe
 
     rec = resolve_recipe("Pendulum-v1", {
         "algo": algo, "n_timesteps": 300,
@@ -349,9 +365,10 @@ def test_sbx_checkpoint_round_trip_and_folded_export(tmp_path) -> None:
     pytest.importorskip("sbx")
     from safetensors.numpy import load_file
 
-    from alice_il.experts import _sb3, _sbx
+    from alice_il.experts import _sb3
     from alice_il.experts.core import mlp_forward
-    from alice_il.experts.recipes import resolve_recipe
+    from alice_il.experts.training import _sbx
+    from alice_il.experts.training.recipes import resolve_recipe
 
     rec = resolve_recipe("Pendulum-v1", {
         "algo": "sbx_crossq", "n_timesteps": 600,
