@@ -9,7 +9,8 @@ from alice_il import cli
 from alice_il.algorithms import api
 from alice_il.experiments import runner
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
-from alice_il.experiments.suites import builtin_suites, load_suite
+from alice_il.experiments.suite_files import load_suite
+from alice_il.experiments.suites import builtin_suites
 
 FAST = ["--steps", "500", "--eval-episodes", "3", "--demos", "4", "--set", "heldout=2"]
 
@@ -78,12 +79,15 @@ def test_builtin_suites_parse():
 
 @pytest.mark.parametrize("name", builtin_suites())
 def test_every_builtin_suite_loads_and_validates(name):
-    """Every shipped suite parses into cells whose presets, algorithms and params are known (a
-    retired preset or a misspelt param fails here, not hours into a run)."""
+    """Every shipped suite is a benchmark suite that says so and parses into cells whose presets,
+    algorithms and params are known (a retired preset or a misspelt param fails here, not hours
+    into a run). The studies are checked in test_studies.py."""
+    from alice_il.experiments.suites import _read
     from alice_il.experiments.validate import check_suite
 
+    assert _read(name)[1].get("kind") == "benchmark", f"{name}: a shipped suite says kind = \"benchmark\""
     suite = load_suite(name)
-    assert suite.cells and suite.seeds
+    assert suite.kind == "benchmark" and suite.cells and suite.seeds
     check_suite(suite, suite.seeds, write=False)
 
 

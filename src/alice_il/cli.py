@@ -149,7 +149,7 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="run a suite (resumable) and write report.md, results.csv and plots")
     b.add_argument("suite", nargs="?", default=None, help="built-in suite name or path to a .toml suite (see --list)")
-    b.add_argument("--list", action="store_true", help="list the built-in suites with their descriptions")
+    b.add_argument("--list", action="store_true", help="list the benchmark suites with their descriptions (and, in a checkout, the studies)")
     b.add_argument("--seeds", type=int, default=None, help="number of seeds (default: the suite's)")
     b.add_argument("--seed-start", type=int, default=None,
                    help="first seed (a confirmation block, e.g. 1000): seeds K..K+n-1 (default 0)")
@@ -358,20 +358,38 @@ def _version() -> str:
     return f"alice-il {__version__} (code digest {code_digest()}; a row's own: alice-il algos)"
 
 
+def _list_suites() -> None:
+    """The benchmark suites (and ``scaling``) with their descriptions; then the studies of a
+    checkout's ``studies/`` folder, which run by path."""
+    import importlib
+
+    from alice_il.experiments.suite_files import SCALING, benchmark_suites, load_suite, studies
+
+    def line(name: str, desc: str) -> str:
+        desc = " ".join(desc.split())
+        return f"{name:34s} {desc[:140] + ('…' if len(desc) > 140 else '')}"
+
+    for name in benchmark_suites():
+        print(line(name, load_suite(name).description))
+    scaling = importlib.import_module(f"alice_il.experiments.{SCALING}").__doc__ or ""
+    print(line(SCALING, scaling.split("\n", 1)[0].replace("``", "")))
+    found = studies()
+    if found:
+        print("\nstudies (run by path: alice-il bench studies/NAME/suite.toml):")
+        for p in found:
+            print(line(str(p), load_suite(str(p)).description))
+
+
 def _cmd_bench(a: argparse.Namespace) -> int:
     from alice_il.experiments.config import ConfigError
-    from alice_il.experiments.suites import builtin_suites
-    from alice_il.experiments.suites import load_suite as _load
+    from alice_il.experiments.suite_files import load_suite
 
     if a.list:
-        for name in builtin_suites():
-            desc = " ".join(_load(name).description.split())
-            print(f"{name:34s} {desc[:140] + ('…' if len(desc) > 140 else '')}")
+        _list_suites()
         return 0
     if a.suite is None:
         raise ConfigError("bench needs a suite: a built-in name (alice-il bench --list) or a path to a .toml file")
     from alice_il.experiments.bench import SuiteFailed, run_suite
-    from alice_il.experiments.suites import load_suite
     from alice_il.experiments.validate import check_data_dir, check_writable_dir, open_store, trust_expert
 
     check_data_dir()

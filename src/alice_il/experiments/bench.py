@@ -19,7 +19,8 @@ from alice_il.experiments.ray_backend import cluster_address
 from alice_il.experiments.report import markdown, plot, write_csv
 from alice_il.experiments.runner import CellFailed, cell_keys, cell_label, config_key, refs_key
 from alice_il.experiments.store import Store
-from alice_il.experiments.suites import MAX_CELL_TIMEOUT, load_suite
+from alice_il.experiments.suite_files import SCALING, load_suite
+from alice_il.experiments.suites import MAX_CELL_TIMEOUT
 from alice_il.experiments.suites import seed_list as parse_seeds
 from alice_il.experiments.validate import check_suite, report_dir
 from alice_il.utils import atomic_write_text, data_dir, stable_hash
@@ -75,7 +76,7 @@ def run_suite(
     check_backend(backend, address)
     # a bad or unreachable cluster address fails here, before any work
     remote = backend == "ray" and not report_only and cluster_address(address) is not None
-    if name == "scaling":
+    if name == SCALING:
         from alice_il.experiments.scaling import run_scaling
 
         return run_scaling(Path(out) if out else data_dir() / "reports" / "scaling", progress=progress)

@@ -3,8 +3,9 @@
 ``code_digest(algo)`` hashes the package source that can change the numbers of a row of
 algorithm ``algo``: every ``.py`` file under ``src/alice_il`` except the ones listed in
 ``NOT_RESULT_AFFECTING`` (the command line, suite orchestration, the store, the report, this
-module, expert *training*, the preset table: a preset only fills in a row's config, and the
-resolved config is in the row's key, so a preset's text can change without touching any row) and except the files under ``algorithms/`` that neither ``algo``'s
+module, expert *training*, the preset table and the suite-file reader: a preset or a suite file
+only fills in a row's config, and the resolved config is in the row's key, so their text can
+change without touching any row) and except the files under ``algorithms/`` that neither ``algo``'s
 module nor the runner (``RUNNER``, which makes every row) imports (statically, transitively,
 package ``__init__`` files included; every file outside ``algorithms/`` counts) — so editing ALICE-FAIL leaves BC's rows valid, editing the
 fitting code (imported by the runner) invalidates every row. Each file enters as its syntax
@@ -44,6 +45,7 @@ NOT_RESULT_AFFECTING = frozenset({
     "experiments/store.py",
     "experiments/provenance.py",
     "experiments/presets.py",
+    "experiments/suite_files.py",
     "experts/train.py",
     "experts/recipes.py",
     "experts/_sbx.py",  # SBX (JAX) expert training only; imported by train.py alone

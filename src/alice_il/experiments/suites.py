@@ -15,6 +15,12 @@ Built-in suites live in ``alice_il/experiments/suites/``; any path to a ``.toml`
 Everything in the file is checked on loading (keys, types, ranges, an empty grid, seeds); checks
 that need the envs and experts run for the whole suite before its first cell
 (``alice_il.experiments.validate.check_suite``).
+
+Suite files, with their ``kind`` and named lists (``[sets]``), are read by
+``alice_il.experiments.suite_files.load_suite``, which builds on the pieces here (the file
+reading, the grid axes, the seeds). This module's code counts in every row's code digest
+(``alice_il.experiments.provenance``), so its ``load_suite`` below, the grid format alone, is kept
+as it is: a change here would make every stored row stale.
 """
 
 from __future__ import annotations
@@ -105,6 +111,8 @@ def _axes(grid: dict[str, Any], where: str) -> list[dict[str, Any]]:
 
 
 def load_suite(name_or_path: str, *, overrides: dict[str, Any] | None = None) -> Suite:
+    """The suite of a file in the grid format alone (no ``kind``, no ``[sets]``); the product reads
+    suite files with ``alice_il.experiments.suite_files.load_suite``."""
     name, raw = _read(name_or_path)
     allowed = {"description", "seeds", "defaults", "grid", "trust_pickle", "cell_timeout"}
     for k in raw:
