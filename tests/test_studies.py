@@ -1,0 +1,45 @@
+"""Every study in ``studies/`` runs from its folder: its ``suite.toml`` says ``kind = "study"``,
+loads, and every cell's env, expert, algorithm and params check out (no training); its README
+gives the question, the seeds, the result, the commit and the decision."""
+
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from alice_il.experiments.suite_files import load_suite
+from alice_il.experiments.validate import check_suite
+
+STUDIES = Path(__file__).resolve().parents[1] / "studies"
+FOLDERS = sorted(p for p in STUDIES.iterdir() if p.is_dir())
+HEADINGS = ["## Question", "## Seeds", "## Result", "## Commit", "## Decision"]
+
+
+def test_the_studies_folder_is_there():
+    assert len(FOLDERS) >= 20 and (STUDIES / "README.md").is_file()
+
+
+@pytest.mark.parametrize("folder", [f for f in FOLDERS if (f / "suite.toml").exists()], ids=lambda f: f.name)
+def test_every_study_loads_and_validates(folder):
+    suite_file = folder / "suite.toml"
+    assert tomllib.loads(suite_file.read_text()).get("kind") == "study", f"{suite_file}: says kind = \"study\""
+    suite = load_suite(str(suite_file))
+    assert suite.kind == "study" and suite.name == folder.name and suite.cells and suite.seeds
+    check_suite(suite, suite.seeds, write=False)
+
+
+@pytest.mark.parametrize("folder", FOLDERS, ids=lambda f: f.name)
+def test_every_study_has_a_readme_with_the_record(folder):
+    readme = folder / "README.md"
+    assert readme.is_file(), f"{folder.name}: no README.md"
+    text = readme.read_text()
+    assert text.startswith(f"# {folder.name}\n"), f"{readme}: starts with '# {folder.name}'"
+    at = [text.find(f"\n{h}\n") for h in HEADINGS]
+    assert -1 not in at and at == sorted(at), f"{readme}: needs the headings {HEADINGS}, in that order"
+    assert re.search(r"\b[0-9a-f]{7,40}\b", text[at[3]:at[4]]), f"{readme}: the commit section names a commit"
+    if not (folder / "suite.toml").exists():  # a study measured outside any suite says so
+        assert "no suite file" in text, f"{readme}: a study without suite.toml says 'no suite file'"
+    else:
+        seeds = text[at[1]:at[2]]
+        assert re.search(r"\d", seeds), f"{readme}: the seeds section names the seeds"
