@@ -1,28 +1,35 @@
 """Every named preset is well-formed: its knobs make a valid RunConfig, its env and expert load,
 and the learner view it describes fits the env. Cheap (no training); the calibration itself is
-measured, not tested (docs/presets.md)."""
+measured, not tested (each preset's study folder has the record)."""
+
+import tomllib
+from importlib import resources
+from pathlib import Path
 
 import pytest
 
 from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
-from alice_il.experiments.presets import PRESETS, apply_preset, preset_names
+from alice_il.experiments.presets import PRESETS, RETIRED, apply_preset, markdown_table, preset_names
 from alice_il.experiments.runner import cell_keys
 from alice_il.experts import load_expert
 from alice_il.policies import PolicyConfig
 
 REGIMES = {"easy", "goldilocks", "hard"}
+ROOT = Path(__file__).resolve().parents[1]
+FIELDS = {"regime", "knobs", "description", "calibration", "study"}
 
 
 @pytest.mark.parametrize("name", preset_names())
 def test_preset_is_well_formed(name):
     p = PRESETS[name]
-    assert {"regime", "knobs", "description", "calibration"} <= set(p) <= {"regime", "knobs", "description",
-                                                                        "calibration", "diagnose"}, name
+    assert FIELDS <= set(p) <= FIELDS | {"diagnose"}, name
     if "diagnose" in p:  # diagnose's verdict, where it was run on the preset
         assert p["diagnose"].split(",")[0] in {"EASY", "GOLDILOCKS", "HARD"}, name
     assert p["regime"] in REGIMES
-    assert p["description"] and p["calibration"]
+    for field in ("description", "calibration"):  # one line each; the prose is in the study
+        assert p[field] and "\n" not in p[field] and len(p[field]) <= 220, (name, field)
+    assert (ROOT / p["study"] / "README.md").is_file(), f"{name}: its study {p['study']} has a README"
     cfg = from_dict(RunConfig, apply_preset({"preset": name, "algo": "bc"}), where=name)
     assert cfg.preset == name and cfg.env == p["knobs"]["env"]
     env = make(cfg.env)
@@ -48,9 +55,25 @@ def test_explicit_keys_override_a_preset_and_unknown_presets_are_rejected():
         apply_preset({"preset": "cartpole/impossible"})
 
 
-def test_a_retired_preset_says_why_and_gives_its_knobs():
-    with pytest.raises(ConfigError, match=r"cartpole/goldilocks.*retired.*hide = \[1\]"):
-        apply_preset({"preset": "cartpole/goldilocks"})
+@pytest.mark.parametrize("name, knob", [("cartpole/goldilocks", r"hide = \[1\]"),
+                                        ("walker2d/goldilocks", r"env = 'Walker2d-v5'")])
+def test_a_retired_preset_says_why_and_gives_its_knobs_and_study(name, knob):
+    with pytest.raises(ConfigError, match=rf"preset '{name}' was retired: .*{knob}.*its study: studies/") as e:
+        apply_preset({"preset": name})
+    assert "\n" not in str(e.value) and name not in PRESETS
+
+
+def test_retired_presets_are_data_with_their_reason_knobs_and_study():
+    raw = tomllib.loads((resources.files("alice_il.experiments") / "presets.toml").read_text(encoding="utf-8"))
+    assert set(raw) == {"presets", "retired"} and set(raw["retired"]) == set(RETIRED)
+    for name, r in raw["retired"].items():
+        assert set(r) == {"reason", "knobs", "study"} and (ROOT / r["study"] / "README.md").is_file(), name
+        from_dict(RunConfig, {**r["knobs"], "algo": "bc"}, where=name)  # its knobs still make a run
+
+
+def test_docs_list_every_preset_from_the_table():
+    """docs/presets.md carries the tables generated from presets.toml (``markdown_table()``)."""
+    assert markdown_table() in (ROOT / "docs" / "presets.md").read_text()
 
 
 def test_a_presets_knobs_are_in_its_rows_key(monkeypatch):
