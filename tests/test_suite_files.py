@@ -1,7 +1,6 @@
 """Suite files: the ``kind`` field, named lists (``[sets]``), the benchmark list, and the pinned
 cells of every shipped suite and study (their row keys follow from these configs)."""
 
-import re
 from pathlib import Path
 
 import pytest
@@ -143,5 +142,4 @@ def test_list_shows_the_benchmark_suites_and_scaling_then_a_checkouts_studies(tm
     out = capsys.readouterr().out
     head, _, tail = out.partition("\nstudies (run by path: alice-il bench studies/NAME/suite.toml):\n")
     assert [line.split()[0] for line in head.splitlines() if line.strip()] == [*BENCHMARKS, "scaling"]
-    listed = [re.match(r"studies/([^/]+)/suite\.toml", line).group(1) for line in tail.splitlines()]
-    assert listed == sorted(set(PINNED) - set(BENCHMARKS))
+    assert [line.split()[0] for line in tail.splitlines()] == sorted(set(PINNED) - set(BENCHMARKS))

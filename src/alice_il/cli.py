@@ -377,7 +377,7 @@ def _list_suites() -> None:
     if found:
         print("\nstudies (run by path: alice-il bench studies/NAME/suite.toml):")
         for p in found:
-            print(line(str(p), load_suite(str(p)).description))
+            print(line(p.parent.name, load_suite(str(p)).description))
 
 
 def _cmd_bench(a: argparse.Namespace) -> int:
