@@ -78,12 +78,15 @@ def test_builtin_suites_parse():
 
 @pytest.mark.parametrize("name", builtin_suites())
 def test_every_builtin_suite_loads_and_validates(name):
-    """Every shipped suite parses into cells whose presets, algorithms and params are known (a
-    retired preset or a misspelt param fails here, not hours into a run)."""
+    """Every shipped suite is a benchmark suite that says so and parses into cells whose presets,
+    algorithms and params are known (a retired preset or a misspelt param fails here, not hours
+    into a run). The studies are checked in test_studies.py."""
+    from alice_il.experiments.suites import _read
     from alice_il.experiments.validate import check_suite
 
+    assert _read(name)[1].get("kind") == "benchmark", f"{name}: a shipped suite says kind = \"benchmark\""
     suite = load_suite(name)
-    assert suite.cells and suite.seeds
+    assert suite.kind == "benchmark" and suite.cells and suite.seeds
     check_suite(suite, suite.seeds, write=False)
 
 
