@@ -74,8 +74,13 @@ class _InfBox(_Env):
     action_space = spaces.Box(-np.inf, np.inf, (2,), np.float32)
 
 
+class _DiscreteFrom1(_Env):
+    action_space = spaces.Discrete(3, start=1)
+
+
 for _id, _cls, _limit in (("BadIn/NeverEnds-v0", _Env, None), ("BadIn/BadReset-v0", _BadReset, 50),
-                          ("BadIn/NaNObs-v0", _NaNObs, 50), ("BadIn/InfBox-v0", _InfBox, 50)):
+                          ("BadIn/NaNObs-v0", _NaNObs, 50), ("BadIn/InfBox-v0", _InfBox, 50),
+                          ("BadIn/DiscreteFrom1-v0", _DiscreteFrom1, 50)):
     if _id not in gym.registry:
         gym.register(_id, entry_point=_cls, max_episode_steps=_limit)
 
@@ -306,6 +311,8 @@ CASES: list[tuple[str, list[str], str, object]] = [
     ("env-id-bad-module", ["run", "--env", "1mod:X-v0", "--algo", "bc", *TINY], r"malformed env id '1mod:X-v0'", None),
     ("env-inf-actions", ["run", "--env", "BadIn/InfBox-v0", "--algo", "bc", *TINY], r"infinite bounds.*finite bounds",
      None),
+    ("env-discrete-start", ["run", "--env", "BadIn/DiscreteFrom1-v0", "--algo", "bc", *TINY],
+     r"numbers its actions from 1: .* Discrete\(3\) action space", None),
     ("dataset-noise", [*CART, *TINY, "--dataset", "{good.npz}", "--noise", "0.3"],
      r"run\.noise = 0\.3 cannot apply to demonstrations read from dataset.*set noise = 0", None),
     ("dataset-start-scale", [*CART, *TINY, "--dataset", "{good.npz}", "--set", "demo_start_scale=0"],
@@ -552,3 +559,10 @@ def test_a_large_grid_says_what_it_is_doing_before_checking(data, tmp_path, caps
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert lines[0] == "suite big: 1000 cells x 1 seeds; checking every cell", lines
     assert lines[-1].startswith("error: --report-only: no stored rows of suite 'big'")
+
+
+def test_a_module_prefixed_id_of_a_shipped_env_gets_its_shipped_expert(data, capsys):
+    """``gymnasium.envs:CartPole-v1`` imports the module and makes CartPole-v1: its shipped expert is CartPole's."""
+    assert cli.main(["run", "--env", "gymnasium.envs:CartPole-v1", "--algo", "expert", "--eval-episodes", "1",
+                     "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["return_mean"] == 500.0

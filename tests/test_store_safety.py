@@ -124,7 +124,28 @@ def _schema_1(db: sqlite3.Connection) -> None:
     db.execute("CREATE TABLE results (key TEXT PRIMARY KEY, row TEXT)")
 
 
+def _view_only(db: sqlite3.Connection) -> None:
+    db.execute("CREATE VIEW v AS SELECT 1 AS one")
+
+
+def _application_id(db: sqlite3.Connection) -> None:
+    db.execute("PRAGMA application_id = 1234")
+
+
+def _user_version(db: sqlite3.Connection) -> None:
+    db.execute("PRAGMA user_version = 7")
+
+
+def _ours_with_a_view(db: sqlite3.Connection) -> None:
+    _meta("2")(db)
+    db.execute("CREATE VIEW extra AS SELECT key FROM results")
+
+
 STORES = [
+    ("view-only", _view_only, r"not an alice-il results store \(it holds view v\)"),
+    ("application-id", _application_id, r"not an alice-il results store \(application_id 0x4d2, not alice-il's"),
+    ("user-version", _user_version, r"not an alice-il results store \(no tables, but user_version 7\)"),
+    ("ours-with-a-view", _ours_with_a_view, r"not an alice-il results store \(it holds view extra\)"),
     ("foreign", _foreign, r"not an alice-il results store \(tables users, no meta table\); it is left untouched"),
     ("meta-other-columns", _meta_other_columns, r"not an alice-il results store \(its meta table is not alice-il's"),
     ("meta-without-schema", _meta_without_schema, r"not an alice-il results store \(its meta table has no schema"),
@@ -464,3 +485,90 @@ def test_an_alice_il_data_symlink_loop_is_one_line(case, tmp_path, export, monke
             for a in case[1]]
     _refused(argv, capsys, r"\$ALICE_IL_DATA .*/a is a symlink loop .*; set ALICE_IL_DATA to a real folder")
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_an_empty_store_file_reads_as_no_rows_and_becomes_a_store_on_the_first_write(data, capsys):
+    data.mkdir()
+    (data / "results.sqlite").write_bytes(b"")
+    code, lines = _main(["results"], capsys)
+    assert code == 0 and lines == ["0 of 0 rows"], lines
+    assert (data / "results.sqlite").read_bytes() == b""  # the read wrote nothing
+    assert _main(RUN, capsys)[0] == 0
+    assert len(Store(data / "results.sqlite", read_only=True).rows()) == 1
+
+
+@pytest.mark.parametrize("side", ["-journal", "-wal", "-shm"])
+def test_a_fifo_beside_the_store_is_refused_without_hanging(side, data, capsys):
+    assert _main(RUN, capsys)[0] == 0
+    os.mkfifo(data / f"results.sqlite{side}")
+    for argv in (["results"], RUN):
+        _refused(argv, capsys, rf"results store file .*results\.sqlite{side} is a FIFO")
+
+
+def _forged(export: Path, tmp_path: Path, **config: object) -> Path:
+    """The first exported row with ``config`` changed, its key and content hash recomputed (a
+    forger can recompute both: the config itself must be one a run could make)."""
+    from alice_il.experiments.runner import row_key
+
+    line = json.loads(export.read_text().splitlines()[0])
+    row = line["row"]
+    row["config"].update(config)
+    row.update({k: v for k, v in config.items() if k in ("seed",)})
+    line["key"] = row_key(row["config"], row["code_digest"], row.get("expert_digest"), row.get("plugins"))
+    row["row_digest"] = row_digest(row)
+    out = tmp_path / "forged.jsonl"
+    out.write_text(json.dumps(line) + "\n")
+    return out
+
+
+@pytest.mark.parametrize("config, pattern", [
+    ({"seed": -1}, r"config\.seed .*got -1"),
+    ({"seed": 2**70}, r"config\.seed .*got 1180591620717411303424"),
+    ({"steps": "many"}, r"config\.steps must be an integer, got 'many'"),
+    ({"nosuchfield": 1}, r"unknown key 'nosuchfield' in config"),
+    ({"lr": -1.0}, r"config\.lr"),
+], ids=["seed-negative", "seed-2pow70", "steps-string", "unknown-field", "lr-negative"])
+def test_an_imported_row_whose_config_no_run_could_make_is_refused(config, pattern, data, tmp_path, export, capsys):
+    _refused(["results", "--import", _forged(export, tmp_path, **config)], capsys,
+             rf"forged\.jsonl:1: row \w+: its {pattern}.*no run makes such a row")
+    assert not (data / "results.sqlite").exists()
+
+
+def test_an_imported_row_whose_fields_contradict_its_config_is_refused(data, tmp_path, export, capsys):
+    line = json.loads(export.read_text().splitlines()[0])
+    line["row"]["env"] = "Acrobot-v1"
+    line["row"]["row_digest"] = row_digest(line["row"])
+    (tmp_path / "contra.jsonl").write_text(json.dumps(line) + "\n")
+    _refused(["results", "--import", tmp_path / "contra.jsonl"], capsys, r"its env 'Acrobot-v1' is not its config's")
+
+
+@pytest.mark.parametrize("field, value", [("config", 3), ("seed", "zero"), ("env", None), ("algo", [1])])
+def test_a_stored_row_of_the_wrong_shape_is_one_line(field, value, data, capsys):
+    assert _main(RUN, capsys)[0] == 0
+    with sqlite3.connect(data / "results.sqlite") as db:
+        row = json.loads(db.execute("SELECT row FROM results").fetchone()[0])
+        row[field] = value
+        db.execute("UPDATE results SET row = ?", (json.dumps(row),))
+    db.close()
+    for argv in (["results"], ["results", "--csv"], ["results", "--json"]):
+        _refused(argv, capsys, rf"row \w+ has {field} = ")
+
+
+def test_a_claim_with_a_heartbeat_from_the_future_is_taken_over(data, tmp_path, capsys):
+    """A hand-made claim (pid 1 of this host, heartbeat a day ahead) does not block a suite forever."""
+    import socket
+    import time
+
+    (tmp_path / "t.toml").write_text(SUITE)
+    assert _main(["bench", tmp_path / "t.toml", "--report-only"], capsys)[0] == 2  # no rows yet, no store made
+    assert _main(RUN, capsys)[0] == 0  # the store exists
+    from alice_il.experiments import bench
+
+    suite = bench.load_suite(str(tmp_path / "t.toml"))
+    keys = bench.cell_keys(suite.cells[0], suite.seeds)
+    job = bench._Cell(suite.cells[0], keys).job_id(tuple(suite.seeds))
+    with sqlite3.connect(data / "results.sqlite") as db:
+        db.execute("INSERT INTO claims VALUES (?, 1, ?, ?)", (job, socket.gethostname(), time.time() + 86_400))
+    db.close()
+    code, lines = _main(["bench", tmp_path / "t.toml", "--quiet", "--out", tmp_path / "rep"], capsys, seconds=120)
+    assert code == 0, lines

@@ -187,6 +187,10 @@ def space_of(env: gym.Env) -> Space:
     if not isinstance(obs, gym.spaces.Box) or len(obs.shape) != 1:
         raise EnvError(f"alice-il needs a flat Box observation space, got {obs}; flatten it first")
     if isinstance(act, gym.spaces.Discrete):
+        if int(act.start) != 0:
+            raise EnvError(f"the action space {act} numbers its actions from {int(act.start)}: alice-il's learners and "
+                           f"labels number them from 0, so give the env a Discrete({int(act.n)}) action space (shift "
+                           "the actions inside the env)")
         return Space(obs.shape, True, int(act.n))
     if isinstance(act, gym.spaces.Box) and len(act.shape) == 1:
         if not (np.all(np.isfinite(act.low)) and np.all(np.isfinite(act.high))):

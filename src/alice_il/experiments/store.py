@@ -66,6 +66,13 @@ CREATE TABLE IF NOT EXISTS failures (
     detail TEXT NOT NULL, time REAL NOT NULL, PRIMARY KEY (key, suite)
 );
 """
+#: Fields every reader of a stored row relies on: (field, type, what it must be).
+ROW_SHAPE = (("config", dict, "a table of settings"), ("env", str, "an env id"), ("algo", str, "an algorithm name"),
+             ("seed", int, "an integer"))
+#: ``PRAGMA application_id`` of a store this alice-il creates ("ALIC"); 0 in older stores.
+APPLICATION_ID = 0x414C4943
+#: The files SQLite keeps beside a database, opened by name.
+SIDE_FILES = ("-journal", "-wal", "-shm")
 #: The tables every store of this schema has.
 TABLES = ("meta", "results", "members", "refs", "claims")
 #: A claim whose heartbeat is older than this (seconds) is taken over (its process died).
@@ -91,30 +98,50 @@ class Store:
     def __init__(self, path: str | Path | None = None, *, read_only: bool = False) -> None:
         self.path = Path(path) if path else default_path()
         self.read_only = read_only
-        regular_file(self.path, "results store")
-        if read_only and not self.path.exists():
-            self.db = sqlite3.connect(":memory:")
-            self.db.executescript(SCHEMA)
-        elif read_only:
-            self.db = sqlite3.connect(self.path.resolve().as_uri() + "?mode=ro", uri=True, timeout=60)
-            self._check_schema()
+        for f in (self.path, *(self.path.with_name(self.path.name + s) for s in SIDE_FILES)):
+            regular_file(f, "results store file")  # SQLite opens its journal by name: a FIFO would block it
+        if read_only:
+            self.db = self._read_only()
         else:
             make_dir(inside_data(self.path).parent)
             self.db = sqlite3.connect(str(self.path), timeout=60)
             new = self._check_schema()
             # one transaction: a new store has every table and its schema entry, or nothing
-            self.db.executescript(f"BEGIN; {SCHEMA} INSERT OR IGNORE INTO meta VALUES ('schema', '{SCHEMA_VERSION}'); COMMIT;"
-                                  if new else SCHEMA)
+            self.db.executescript(f"BEGIN; {SCHEMA} INSERT OR IGNORE INTO meta VALUES ('schema', '{SCHEMA_VERSION}'); "
+                                  f"PRAGMA application_id = {APPLICATION_ID}; COMMIT;" if new else SCHEMA)
         if read_only:
             self.db.execute("PRAGMA query_only = ON")
 
+    def _read_only(self) -> sqlite3.Connection:
+        """The store opened with ``mode=ro``; a missing or empty database reads as an empty store
+        (in memory: nothing is created or written)."""
+        if self.path.exists():
+            self.db = sqlite3.connect(self.path.resolve().as_uri() + "?mode=ro", uri=True, timeout=60)
+            if not self._check_schema():
+                return self.db
+            self.db.close()
+        db = sqlite3.connect(":memory:")
+        db.executescript(SCHEMA)
+        return db
+
     def _check_schema(self) -> bool:
-        """True for an empty database (a new store); raises ``ConfigError`` for anything but an
-        alice-il store of schema ``SCHEMA_VERSION``."""
+        """True for an empty database (a new store: no table, view, index or trigger, and no other
+        program's ``application_id`` or ``user_version``); raises ``ConfigError`` for anything but
+        an alice-il store of schema ``SCHEMA_VERSION``."""
         try:
-            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-            if not tables:
+            objects = self.db.execute("SELECT type, name FROM sqlite_master").fetchall()
+            tables = {name for kind, name in objects if kind == "table"}
+            app_id = self.db.execute("PRAGMA application_id").fetchone()[0]
+            user_version = self.db.execute("PRAGMA user_version").fetchone()[0]
+            if app_id not in (0, APPLICATION_ID):
+                raise self._foreign(f"application_id {app_id:#x}, not alice-il's {APPLICATION_ID:#x}")
+            if not objects:
+                if user_version:
+                    raise self._foreign(f"no tables, but user_version {user_version}")
                 return True
+            others = sorted(f"{kind} {name}" for kind, name in objects if kind in ("view", "trigger"))
+            if others:
+                raise self._foreign(f"it holds {', '.join(others)}")
             if "results" in tables and "meta" not in tables:
                 raise self._refuse(
                     f"was written by an older alice-il (store schema 1: rows without code or expert provenance, "
@@ -160,9 +187,13 @@ class Store:
         except ValueError as e:
             raise ConfigError(f"results store {self.path}: row {key} is corrupt ({e}); move the store aside, "
                               "or restore it from a copy or an export") from None
-        if not isinstance(row, dict):
-            raise ConfigError(f"results store {self.path}: row {key} is a {type(row).__name__}, not a row object; "
-                              "move the store aside, or restore it from a copy or an export")
+        bad = None if isinstance(row, dict) else f"is a {type(row).__name__}, not a row object"
+        if bad is None:
+            bad = next((f"has {f} = {row.get(f)!r}, not {what}" for f, tp, what in ROW_SHAPE
+                        if f in row and not (isinstance(row[f], tp) and not isinstance(row[f], bool))), None)
+        if bad is not None:
+            raise ConfigError(f"results store {self.path}: row {key} {bad}; move the store aside, or restore it "
+                              "from a copy or an export")
         return row
 
     # -- rows ------------------------------------------------------------------------------------
@@ -301,7 +332,9 @@ class Store:
 
 
 def _dead(pid: int, host: str, heartbeat: float, now: float) -> bool:
-    if now - heartbeat > CLAIM_TIMEOUT:
+    """Whether a claim's process is gone: its heartbeat is stale or from the future (a clock or a
+    hand-made row, not a live bench), or it was this host's and that process no longer runs."""
+    if not now - CLAIM_TIMEOUT <= heartbeat <= now + CLAIM_TIMEOUT:
         return True
     if host != socket.gethostname():
         return False
@@ -368,6 +401,7 @@ def read_export(path: str | Path, allow_unverified: bool = False) -> list[tuple[
         if key != want:
             raise ConfigError(f"{p}:{i}: key {key} does not match its row (config, code_digest and expert_digest "
                               f"give {want}): the row was edited or made by another alice-il; re-export it")
+        _check_config(row, f"{p}:{i}: row {key}")
         if row.get("row_digest") is None:
             unverified.append(f"line {i}, row {key}")
         elif row["row_digest"] != (got := row_digest(row)):
@@ -380,6 +414,21 @@ def read_export(path: str | Path, allow_unverified: bool = False) -> list[tuple[
                           "their metrics cannot be verified (rows made before alice-il hashed its rows); pass "
                           "--allow-unverified to import them as they are")
     return out
+
+
+def _check_config(row: dict[str, Any], where: str) -> None:
+    """A row's config is one a run of this alice-il could make (every field's type and range:
+    ``RunConfig``), and the row's env, algorithm and seed are its config's; else one ``ConfigError``."""
+    from alice_il.experiments.config import RunConfig, from_dict
+
+    try:
+        from_dict(RunConfig, row["config"], where="config")
+    except ConfigError as e:
+        raise ConfigError(f"{where}: its {e}; no run makes such a row: re-export it from the store that made it") from None
+    for f in ("env", "algo", "seed"):
+        if f in row and row[f] != row["config"][f]:
+            raise ConfigError(f"{where}: its {f} {row[f]!r} is not its config's {row['config'][f]!r}; re-export it "
+                              "from the store that made it")
 
 
 def _export_text(p: Path) -> str:

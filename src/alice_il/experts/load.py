@@ -131,6 +131,7 @@ def _check_probe(expert: Expert, spec: str | None, probe: np.ndarray) -> None:
 
 
 def _load_shipped(env_id: str, space: Space) -> Expert:
+    env_id = env_id.split(":", 1)[-1]  # 'module:Env-vN' names the registered id Env-vN
     path = ZOO / env_id
     if not (path / CARD).exists():
         shipped = ", ".join(shipped_experts()) or "none"
