@@ -285,3 +285,59 @@ def test_no_source_file_unpickles_or_imports_by_itself():
         assert "allow_pickle=True" not in t and "torch.load(" not in t and "joblib" not in t, p
         assert "cloudpickle" not in t and "pickle.loads(" not in t, p
     assert [p.name for p, t in text.items() if "pickle.load(" in t] == ["_sb3.py"]
+
+
+def _empty_meta(ckpt: pathlib.Path) -> None:
+    (ckpt / "meta.json").write_text("")
+
+
+def _object_meta(ckpt: pathlib.Path) -> None:
+    (ckpt / "meta.json").write_text("{}")
+
+
+def _fifo_meta(ckpt: pathlib.Path) -> None:
+    (ckpt / "meta.json").unlink()
+    os.mkfifo(ckpt / "meta.json")
+
+
+def _fifo_model(ckpt: pathlib.Path) -> None:
+    os.mkfifo(ckpt / "model.zip")
+
+
+def _empty_model(ckpt: pathlib.Path) -> None:
+    (ckpt / "model.zip").write_bytes(b"")
+
+
+def _zip_without_spaces(ckpt: pathlib.Path) -> None:
+    with zipfile.ZipFile(ckpt / "model.zip", "w") as zf:
+        zf.writestr("data", json.dumps({"policy_class": 1}))
+
+
+@pytest.mark.parametrize("damage, pattern", [
+    (_empty_meta, r"meta\.json is unreadable \(Expecting value"),
+    (_object_meta, r"meta\.json is not a checkpoint's meta \(it needs num_timesteps and wall_s"),
+    (_fifo_meta, r"meta\.json is a FIFO"),
+    (_fifo_model, r"model\.zip is a FIFO"),
+    (_empty_model, r"cannot resume from checkpoint .*: \w+Error: .*; delete it to train from the start"),
+    (_zip_without_spaces, r"cannot resume from checkpoint .*; delete it to train from the start"),
+], ids=["empty-meta", "object-meta", "fifo-meta", "fifo-model", "empty-model", "zip-without-spaces"])
+def test_a_damaged_resume_checkpoint_is_one_line_even_with_consent(damage, pattern, tmp_path, monkeypatch, capsys):
+    """With --trust-pickle (consent given), a damaged checkpoint still fails in one line, never hangs."""
+    import re
+    import signal
+
+    monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
+    ckpt = sb3_checkpoint(tmp_path / "data")
+    damage(ckpt)
+
+    def hung(*_: object) -> None:
+        raise TimeoutError("expert train hung on a damaged checkpoint")
+
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(60)
+    try:
+        err = one_line_refusal(capsys, ["expert", "train", "CartPole-v1", "--trust-pickle"])
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    assert re.search(pattern, err), err

@@ -35,10 +35,12 @@ def _ints(s: str) -> tuple[int, ...]:
 
 class _Parser(argparse.ArgumentParser):
     """Usage errors as one line (``error: ...``, exit 2), like every other bad input; ``--help``
-    shows every default."""
+    shows every default. Flags are taken only as spelled in full: an abbreviation (``--trust`` for
+    ``--trust-pickle``) is an unknown flag, so no consent or setting is given by a prefix."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> typing.NoReturn:

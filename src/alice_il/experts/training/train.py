@@ -8,6 +8,7 @@ import json
 import os
 import platform
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from alice_il.experts.exported import (
 )
 from alice_il.experts.load import is_trusted
 from alice_il.experts.training.recipes import resolve_recipe
-from alice_il.utils import atomic_path, data_dir, inside_data, stable_hash
+from alice_il.utils import atomic_path, data_dir, inside_data, load_json, regular_file, stable_hash
 
 EVAL_SEED = 10_000  # evaluation episode i resets with EVAL_SEED + i (training seeds are small ints)
 #: checkpoints are compared (to pick one to export) on episodes reset with SELECT_SEED + i, never
@@ -159,14 +160,46 @@ def check_resume_consent(ckpt: Path, trust: bool) -> None:
     files (``is_trusted``); a folder without ``meta.json`` is not resumed and needs none."""
     if not (ckpt / "meta.json").exists():
         return
+    _check_resume_meta(ckpt)
     for name in SB3_CHECKPOINT_PICKLES:
-        path = ckpt / name
+        path = regular_file(ckpt / name, "resume checkpoint file", ExpertError)
         if path.exists() and not is_trusted(path, trust):
             raise ExpertError(
                 f"resume checkpoint {path} loads by unpickling, which can run arbitrary code; refusing it without "
                 "consent: pass --trust-pickle (API: train_expert(..., trust_pickle=True)) if this run wrote it, "
                 f"or delete {ckpt} to train from the start"
             )
+
+
+def _check_resume_meta(ckpt: Path) -> None:
+    """A checkpoint's ``meta.json`` is a regular file holding a JSON object with its step count and
+    wall time; else one ``ExpertError`` naming it (a FIFO is refused before it is opened)."""
+    path = ckpt / "meta.json"
+    fix = f"delete {ckpt} to train from the start"
+    try:
+        meta = load_json(regular_file(path, "resume checkpoint meta", ExpertError).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ExpertError(f"resume checkpoint {path} is unreadable ({_one_line(e)}); {fix}") from None
+    ok = isinstance(meta, dict) and all(isinstance(meta.get(k), int | float) and not isinstance(meta.get(k), bool)
+                                        and meta[k] >= 0 for k in ("num_timesteps", "wall_s"))
+    if not ok:
+        raise ExpertError(f"resume checkpoint {path} is not a checkpoint's meta (it needs num_timesteps and wall_s, "
+                          f"numbers >= 0); {fix}")
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _resume(resume: Callable[[], Any], ckpt: Path) -> Any:
+    """``resume()`` (loading the checkpoint in ``ckpt``), any failure of a damaged checkpoint as one line."""
+    try:
+        return resume()
+    except ExpertError:
+        raise
+    except Exception as e:  # SB3's loaders: a truncated zip, a buffer of another algorithm, a missing space
+        raise ExpertError(f"cannot resume from checkpoint {ckpt}: {type(e).__name__}: {_one_line(e)}; delete it to "
+                          "train from the start") from e
 
 
 def _train_sb3(job: _Job) -> None:
@@ -178,7 +211,7 @@ def _train_sb3(job: _Job) -> None:
     torch.set_num_threads(1)
     try:
         ckpt = cache / "checkpoint"
-        model, wall_before = _sb3.resume_or_new(env_id, recipe, recipe["seed"], ckpt)
+        model, wall_before = _resume(lambda: _sb3.resume_or_new(env_id, recipe, recipe["seed"], ckpt), ckpt)
         wall_s, done = _sb3.learn(
             model, int(recipe["n_timesteps"]), _sb3.Leg(ckpt, wall_before, job.progress, env_id, max_leg_s=job.max_leg_s)
         )
