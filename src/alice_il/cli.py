@@ -71,21 +71,27 @@ def _trust_args(p: argparse.ArgumentParser) -> None:
                    help="SB3 VecNormalize statistics (vecnormalize.pkl) for a .zip expert; never picked up unless named")
 
 
+#: Longest value a ``--set`` / ``--param`` may carry (characters).
+MAX_VALUE_CHARS = 4096
+
+
 def _value(s: str) -> Any:
     try:
         return json.loads(s)
-    except json.JSONDecodeError:
+    except ValueError:  # not JSON: the string itself
         return s
 
 
 def _kv(items: list[str], flag: str = "--set") -> dict[str, Any]:
     from alice_il.experiments.config import ConfigError
 
-    out = {}
+    out = {}  # a key given twice: the last value
     for it in items:
         if "=" not in it:
-            raise ConfigError(f"{flag} expects KEY=VALUE, got {it!r}")
+            raise ConfigError(f"{flag} expects KEY=VALUE, got {it[:80]!r}")
         k, v = it.split("=", 1)
+        if len(v) > MAX_VALUE_CHARS:
+            raise ConfigError(f"{flag} {k.strip()[:80]}: a value of {len(v):,} characters; at most {MAX_VALUE_CHARS:,}")
         out[k.strip()] = _value(v)
     return out
 
@@ -295,7 +301,13 @@ def _cmd_run(a: argparse.Namespace) -> int:
     # flags left unset fall back to the preset's knobs, then to RunConfig's defaults
     d: dict[str, Any] = {k: list(v) if isinstance(v, tuple) else v for k, v in flags.items() if v is not None}
     d["params"] = params
-    d.update(_kv(a.set))
+    sets = _kv(a.set)
+    for k in sets.keys() & flags.keys():
+        flag = "--" + k.replace("_", "-")
+        if any(tok == flag or tok.startswith(flag + "=") for tok in getattr(a, "argv", [])):
+            raise ConfigError(f"run.{k} is given twice, by {flag} {flags[k]} and by --set {k}={json.dumps(sets[k])}; "
+                              "give it once")
+    d.update(sets)
     d = apply_preset(check_preset_key(d, "run"))
     if "env" not in d:
         raise ConfigError("give --env ENV (or a --preset that names one)")
@@ -684,6 +696,7 @@ def _show_warning(message: Warning | str, category: type[Warning], *_: Any, **__
 def main(argv: list[str] | None = None) -> int:
     try:
         a = _parser().parse_args(argv)
+        a.argv = list(sys.argv[1:] if argv is None else argv)  # which flags were given, for conflicts
     except SystemExit as e:  # a usage error (one line, already printed) or --help
         return e.code if isinstance(e.code, int) else 2
     import sqlite3
