@@ -154,7 +154,7 @@ STORES = [
     ("schema-future", _meta("99"), r"store schema 99; this alice-il reads up to 2: upgrade"),
     ("schema-0", _meta("0"), r"has store schema 0; this alice-il reads complete stores of schema 2"),
     ("tables-missing", _meta("2", tables=False), r"has no claims, members, refs, results table"),
-    ("schema-1", _schema_1, r"written by an older alice-il \(store schema 1"),
+    ("schema-1", _schema_1, r"has a results table and no meta table: a store of an older alice-il \(schema 1"),
 ]
 COMMANDS = [
     ("results", ["results"]),
@@ -572,3 +572,36 @@ def test_a_claim_with_a_heartbeat_from_the_future_is_taken_over(data, tmp_path, 
     db.close()
     code, lines = _main(["bench", tmp_path / "t.toml", "--quiet", "--out", tmp_path / "rep"], capsys, seconds=120)
     assert code == 0, lines
+
+
+def test_a_symlinked_journal_is_refused_and_nothing_is_written_through_it(data, tmp_path, capsys):
+    assert _main(RUN, capsys)[0] == 0
+    outside = tmp_path / "outside"
+    (data / "results.sqlite-journal").symlink_to(outside)  # dangling: SQLite would create it out there
+    for argv in (["results"], RUN):
+        _refused(argv, capsys, r"results store file .*results\.sqlite-journal is a symbolic link")
+    assert not outside.exists()
+
+
+def test_an_imported_row_with_a_metric_that_is_not_a_number_is_refused(data, tmp_path, export, capsys):
+    line = json.loads(export.read_text().splitlines()[0])
+    line["row"]["return_mean"] = "high"
+    line["row"]["row_digest"] = row_digest(line["row"])
+    (tmp_path / "m.jsonl").write_text(json.dumps(line) + "\n")
+    _refused(["results", "--import", tmp_path / "m.jsonl"], capsys, r"its return_mean is 'high', not a number")
+
+
+def test_a_locked_store_says_so(data, monkeypatch, capsys):
+    import sqlite3 as sq
+
+    from alice_il.experiments import validate
+
+    assert _main(RUN, capsys)[0] == 0
+
+    class Locked:
+        def __init__(self, *a, **k):
+            raise sq.OperationalError("database is locked")
+
+    monkeypatch.setattr(validate, "Store", Locked)
+    with pytest.raises(ConfigError, match=r"is locked by another process .* wait for it to finish"):
+        validate.open_store()

@@ -69,6 +69,9 @@ CREATE TABLE IF NOT EXISTS failures (
 #: Fields every reader of a stored row relies on: (field, type, what it must be).
 ROW_SHAPE = (("config", dict, "a table of settings"), ("env", str, "an env id"), ("algo", str, "an algorithm name"),
              ("seed", int, "an integer"))
+#: A row's metrics: a number, or null where it is not defined (a mismatch without an expert).
+METRICS = ("return_mean", "return_std", "expert_return_mean", "random_return_mean", "normalized_score", "mismatch",
+           "mismatch_mse", "action_distance", "heldout_error", "expert_queries")
 #: ``PRAGMA application_id`` of a store this alice-il creates ("ALIC"); 0 in older stores.
 APPLICATION_ID = 0x414C4943
 #: The files SQLite keeps beside a database, opened by name.
@@ -100,6 +103,9 @@ class Store:
         self.read_only = read_only
         for f in (self.path, *(self.path.with_name(self.path.name + s) for s in SIDE_FILES)):
             regular_file(f, "results store file")  # SQLite opens its journal by name: a FIFO would block it
+            if f != self.path and f.is_symlink():
+                raise ConfigError(f"results store file {f} is a symbolic link (to {os.readlink(f)}); SQLite writes "
+                                  "its journal there: remove the link and re-run")
         if read_only:
             self.db = self._read_only()
         else:
@@ -144,8 +150,9 @@ class Store:
                 raise self._foreign(f"it holds {', '.join(others)}")
             if "results" in tables and "meta" not in tables:
                 raise self._refuse(
-                    f"was written by an older alice-il (store schema 1: rows without code or expert provenance, "
-                    f"which cannot be trusted for this code); move it aside (mv {self.path} "
+                    f"has a results table and no meta table: a store of an older alice-il (schema 1: rows without "
+                    f"code or expert provenance, which cannot be trusted for this code) or another program's "
+                    f"database; it is left untouched: move it aside (mv {self.path} "
                     f"{self.path.with_suffix('.v1.sqlite')}) and re-run")
             if "meta" not in tables:
                 raise self._foreign(f"tables {', '.join(sorted(tables))}, no meta table")
@@ -425,6 +432,10 @@ def _check_config(row: dict[str, Any], where: str) -> None:
         from_dict(RunConfig, row["config"], where="config")
     except ConfigError as e:
         raise ConfigError(f"{where}: its {e}; no run makes such a row: re-export it from the store that made it") from None
+    for f in METRICS:
+        v = row.get(f)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            raise ConfigError(f"{where}: its {f} is {v!r}, not a number; re-export it from the store that made it")
     for f in ("env", "algo", "seed"):
         if f in row and row[f] != row["config"][f]:
             raise ConfigError(f"{where}: its {f} {row[f]!r} is not its config's {row['config'][f]!r}; re-export it "

@@ -244,6 +244,10 @@ def open_store(path: str | Path | None = None, *, read_only: bool = False) -> St
     except (sqlite3.Error, OSError) as e:
         if "readonly" in str(e) and not read_only:
             raise _not_writable(p, e) from e
+        if "locked" in str(e):
+            raise ConfigError(f"results store {p} is locked by another process (a long write, or a program holding "
+                              "it open) and stayed locked for 60 s; wait for it to finish and re-run, or close the "
+                              "program that holds it") from e
         raise ConfigError(
             f"results store {p} cannot be opened ({type(e).__name__}: {e}); move the file away "
             "or set $ALICE_IL_DATA to another folder"
