@@ -561,7 +561,7 @@ def test_a_large_grid_says_what_it_is_doing_before_checking(data, tmp_path, caps
                                        f'weight_decay = [{wds}]\n')
     assert cli.main(["bench", str(tmp_path / "big.toml"), "--report-only"]) == 2
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert lines[0] == "suite big: 1000 cells x 1 seeds; checking every cell", lines
+    assert lines[0] == f"suite {tmp_path / 'big.toml'}: 1000 cells; building and checking them", lines
     assert lines[-1].startswith("error: --report-only: no stored rows of suite 'big'")
 
 
@@ -570,3 +570,15 @@ def test_a_module_prefixed_id_of_a_shipped_env_gets_its_shipped_expert(data, cap
     assert cli.main(["run", "--env", "gymnasium.envs:CartPole-v1", "--algo", "expert", "--eval-episodes", "1",
                      "--json"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["return_mean"] == 500.0
+
+
+def test_a_suite_whose_tables_together_exceed_the_cell_limit_is_refused_before_building_them(data, tmp_path, capsys):
+    from alice_il.experiments import suites
+
+    grid = '[[grid]]\nenv = "CartPole-v1"\nalgo = "bc"\nlr = [{}]\n'.format(", ".join(str(0.001 * (i + 1)) for i in range(60)))
+    (tmp_path / "wide.toml").write_text('description = "three tables"\nseeds = 1\n' + grid * 3)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(suites, "MAX_CELLS", 100)  # each table (60 cells) is within the limit, the suite (180) is not
+        assert cli.main(["bench", str(tmp_path / "wide.toml"), "--report-only"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "error: suite wide: its [[grid]] tables expand to 180 cells; at most 100 in a suite: split it into several suites", err

@@ -24,7 +24,7 @@ from alice_il.experiments.suites import seed_list as parse_seeds
 from alice_il.experiments.validate import check_suite, report_dir
 from alice_il.utils import atomic_write_text, data_dir, stable_hash
 
-#: Cells x seeds from which ``bench`` says what it is doing before the first job (checks, keys).
+#: Cells (x seeds) from which ``bench`` says what it is doing before the first job (building, checks, keys).
 BIG_SUITE = 1_000
 
 
@@ -79,15 +79,16 @@ def run_suite(
         from alice_il.experiments.scaling import run_scaling
 
         return run_scaling(Path(out) if out else data_dir() / "reports" / "scaling", progress=progress)
-    suite = load_suite(name, overrides=overrides)
+    def announce(n: int) -> None:  # a large grid takes a while to build and check: say what is happening
+        if progress and n >= BIG_SUITE:
+            print(f"suite {name}: {n} cells; building and checking them", file=sys.stderr, flush=True)
+
+    suite = load_suite(name, overrides=overrides, on_cells=announce)
     seed_list = suite_seeds(suite.seeds, seeds, seed_start)
     if retry_failed and report_only:
         raise ConfigError("--retry-failed runs the failed jobs and --report-only runs nothing: give one of them")
     timeout = _timeout(suite.cell_timeout, cell_timeout, backend)
     big = progress and len(suite.cells) * len(seed_list) >= BIG_SUITE
-    if big:  # checking and looking up a large grid takes a while: say what is happening
-        print(f"suite {suite.name}: {len(suite.cells)} cells x {len(seed_list)} seeds; checking every cell",
-              file=sys.stderr, flush=True)
     check_suite(suite, seed_list, store, workers, write=not report_only)  # every cell, before the first runs
     out_dir = report_dir(suite.name, out)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import itertools
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -97,7 +98,7 @@ def _text(p: Path) -> str:
         raise ConfigError(f"cannot read suite {p}: {e}") from e
 
 
-#: Most cells one [[grid]] table may expand to.
+#: Most cells one [[grid]] table, and one suite, may expand to.
 MAX_CELLS = 100_000
 
 
@@ -146,8 +147,10 @@ SCALING = "scaling"
 _TOP_LEVEL = {"description", "seeds", "defaults", "grid", "trust_pickle", "cell_timeout", "kind", "sets"}
 
 
-def load_suite(name_or_path: str, *, overrides: dict[str, Any] | None = None) -> Suite:
-    """The suite of a built-in name or a path to a ``.toml`` file, every cell checked."""
+def load_suite(name_or_path: str, *, overrides: dict[str, Any] | None = None,
+               on_cells: Callable[[int], None] | None = None) -> Suite:
+    """The suite of a built-in name or a path to a ``.toml`` file, every cell checked;
+    ``on_cells(n)`` hears how many cells the grid expands to before they are built and checked."""
     name, raw = _read_file(name_or_path)
     for k in raw:
         if k not in _TOP_LEVEL:
@@ -174,10 +177,17 @@ def load_suite(name_or_path: str, *, overrides: dict[str, Any] | None = None) ->
         if _set_name(v) is not None:
             raise ConfigError(f"suite {name}: [defaults] {k} = {v!r}: a named list is a grid axis; "
                               "move it into a [[grid]] table")
+    tables = [_axes({k: _expand(k, v, sets, name) for k, v in g.items()}, f"suite {name}") for g in grids]
+    total = sum(len(t) for t in tables)
+    if total > MAX_CELLS:
+        raise ConfigError(f"suite {name}: its [[grid]] tables expand to {total:,} cells; at most {MAX_CELLS:,} in a "
+                          "suite: split it into several suites")
+    if on_cells is not None:
+        on_cells(total)
     cells: list[RunConfig] = []
     seen = set()
-    for g in grids:
-        for combo in _axes({k: _expand(k, v, sets, name) for k, v in g.items()}, f"suite {name}"):
+    for table in tables:
+        for combo in table:
             d = apply_preset(check_preset_key({**defaults, **combo, **(overrides or {})}, f"suite {name}"))
             if "seed" in d:
                 raise ConfigError(f"suite {name}: set 'seeds' at the top level, not 'seed' in a cell")
