@@ -298,3 +298,35 @@ def _alive(pids: list[int]) -> list[int]:
         if state != "Z":
             out.append(p)
     return out
+
+
+def test_a_keyboard_interrupt_raised_by_a_plugin_is_its_failure_not_an_interrupt(plug, tmp_path: Path,
+                                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    algo = plug("raise KeyboardInterrupt")
+    assert cli.main(["run", "--env", "CartPole-v1", "--algo", algo, *FAST, "--json"]) == 1
+    errors = _errors(capsys.readouterr().err)
+    assert len(errors) == 1 and "train failed: raised KeyboardInterrupt without an interrupt (Ctrl-C)" in errors[0]
+    suite = _suite(tmp_path, [algo, "expert"])
+    assert _bench(suite, "--workers", "1") == 1  # the suite goes on with its other cell
+    assert sorted(r["algo"] for r in Store().rows("plugs")) == ["expert", "expert"]
+
+
+def test_a_thread_a_plugin_leaves_running_does_not_keep_the_command_alive(plug, tmp_path: Path) -> None:
+    """The console script exits (with a one-line warning) although a plug-in started a non-daemon thread."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    algo = plug("import threading\n    threading.Thread(target=time.sleep, args=(3600,), name='forever').start()\n"
+                "    return good")
+    script = shutil.which("alice-il", path=os.path.dirname(sys.executable))
+    assert script, "the alice-il console script is installed beside the interpreter"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([script, "run", "--env", "CartPole-v1", "--algo", algo, *FAST, "--json"], env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert '"return_mean"' in done.stdout.strip().splitlines()[-1]
+    warnings = [ln for ln in done.stderr.splitlines() if ln.startswith("warning: ")]
+    assert warnings == ["warning: 1 thread(s) still running after the command finished (forever); exiting without "
+                        "waiting for them"], done.stderr[-2000:]

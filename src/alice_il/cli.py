@@ -10,10 +10,14 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
+import threading
 import typing
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -699,19 +703,48 @@ def main(argv: list[str] | None = None) -> int:
         a.argv = list(sys.argv[1:] if argv is None else argv)  # which flags were given, for conflicts
     except SystemExit as e:  # a usage error (one line, already printed) or --help
         return e.code if isinstance(e.code, int) else 2
-    import sqlite3
-
-    import torch
-
     from alice_il.envs import EnvError, SimulatorError
     from alice_il.experiments.config import ConfigError
-    from alice_il.experiments.runner import CellFailed
-    from alice_il.experiments.validate import check_env_vars
     from alice_il.experts import ExpertError
     from alice_il.types import DataError
 
     errors: tuple[type[BaseException], ...] = (ConfigError, DataError, EnvError, SimulatorError, ExpertError)
     warnings.showwarning = _show_warning
+    with _noting_interrupts():
+        return _dispatch(a, errors)
+
+
+@contextlib.contextmanager
+def _noting_interrupts() -> Iterator[None]:
+    """SIGINT (Ctrl-C) is noted (``utils.INTERRUPTED``) before it interrupts as usual, so a
+    ``KeyboardInterrupt`` a plug-in raises itself is told apart from the user stopping the run."""
+    from alice_il.utils import INTERRUPTED
+
+    def note(signum: int, frame: Any) -> None:
+        INTERRUPTED.set()
+        signal.default_int_handler(signum, frame)
+
+    INTERRUPTED.clear()
+    try:
+        old = signal.signal(signal.SIGINT, note)
+    except ValueError:  # not the main thread: interrupts stay as they are
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _dispatch(a: argparse.Namespace, errors: tuple[type[BaseException], ...]) -> int:
+    import sqlite3
+
+    import torch
+
+    from alice_il.experiments.runner import CellFailed
+    from alice_il.experiments.validate import check_env_vars
+    from alice_il.utils import interrupted_by_signal
+
     try:
         check_env_vars()
         torch.set_num_threads(int(os.environ.get("ALICE_IL_THREADS") or 1))
@@ -731,9 +764,32 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {type(e).__name__}: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        if not interrupted_by_signal():  # raised by code, not by Ctrl-C
+            print("error: the command stopped on a KeyboardInterrupt raised by its code (a plug-in?), not by Ctrl-C",
+                  file=sys.stderr)
+            return 1
         print("interrupted: rows already finished are kept in the results database; re-run to resume", file=sys.stderr)
         return 130
 
 
+def entry() -> None:
+    """The ``alice-il`` console script: ``main()``, then exit. Threads a plug-in or env left running
+    get a few seconds to end; then the process exits anyway, with a one-line warning, instead of
+    waiting for them forever."""
+    code = main()
+    lingering = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    for t in lingering:
+        t.join(timeout=2.0)
+    lingering = [t for t in lingering if t.is_alive()]
+    if lingering:
+        names = ", ".join(t.name for t in lingering[:3])
+        print(f"warning: {len(lingering)} thread(s) still running after the command finished ({names}); exiting "
+              "without waiting for them", file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    entry()

@@ -10,6 +10,7 @@ import os
 import stat
 import sysconfig
 import tempfile
+import threading
 import traceback
 from collections.abc import Iterator
 from pathlib import Path
@@ -172,3 +173,12 @@ def describe_exception(e: BaseException) -> str:
 def format_exception(e: BaseException) -> str:
     """``e``'s full traceback (with its causes) as text."""
     return "".join(traceback.format_exception(e))
+
+
+#: Set when this process receives SIGINT (Ctrl-C) while the CLI runs: tells a real interrupt apart
+#: from a ``KeyboardInterrupt`` raised by code (a plug-in), which is that code's failure.
+INTERRUPTED = threading.Event()
+
+
+def interrupted_by_signal() -> bool:
+    return INTERRUPTED.is_set()

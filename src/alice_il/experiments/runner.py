@@ -31,7 +31,7 @@ from alice_il.experts.digest import expert_digest
 from alice_il.metrics import evaluate, heldout_error, normalized_score
 from alice_il.policies import PolicyConfig
 from alice_il.types import Policy
-from alice_il.utils import describe_exception, format_exception, stable_hash
+from alice_il.utils import describe_exception, format_exception, interrupted_by_signal, stable_hash
 
 
 def demo_seed(seed: int) -> int:
@@ -88,6 +88,11 @@ def _failing(cfg: RunConfig, seeds: Sequence[int], stage: str) -> Iterator[None]
         yield
     except (CellFailed, ConfigError):
         raise
+    except KeyboardInterrupt as e:
+        if interrupted_by_signal():  # Ctrl-C: the user stops the run
+            raise
+        raise CellFailed(f"{cell_label(cfg, seeds)}: {stage} failed: raised KeyboardInterrupt without an interrupt "
+                         "(Ctrl-C)", format_exception(e)) from e
     except (Exception, SystemExit) as e:
         raise CellFailed(f"{cell_label(cfg, seeds)}: {stage} failed: {describe_exception(e)}", format_exception(e)) from e
 
