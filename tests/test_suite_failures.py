@@ -312,14 +312,16 @@ def test_a_keyboard_interrupt_raised_by_a_plugin_is_its_failure_not_an_interrupt
 
 
 def test_a_thread_a_plugin_leaves_running_does_not_keep_the_command_alive(plug, tmp_path: Path) -> None:
-    """The console script exits (with a one-line warning) although a plug-in started a non-daemon thread."""
+    """The console script exits (with a one-line warning) although a plug-in started non-daemon threads:
+    one when it was imported in the command's process (to check it), one in its train."""
     import os
     import shutil
     import subprocess
     import sys
 
-    algo = plug("import threading\n    threading.Thread(target=time.sleep, args=(3600,), name='forever').start()\n"
-                "    return good")
+    algo = plug("import threading\n    threading.Thread(target=time.sleep, args=(3600,), name='in-train').start()\n"
+                "    return good",  # train runs in a worker process, which is stopped after its job
+                top="import threading\nthreading.Thread(target=time.sleep, args=(3600,), name='forever').start()")
     script = shutil.which("alice-il", path=os.path.dirname(sys.executable))
     assert script, "the alice-il console script is installed beside the interpreter"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
@@ -330,3 +332,15 @@ def test_a_thread_a_plugin_leaves_running_does_not_keep_the_command_alive(plug, 
     warnings = [ln for ln in done.stderr.splitlines() if ln.startswith("warning: ")]
     assert warnings == ["warning: 1 thread(s) still running after the command finished (forever); exiting without "
                         "waiting for them"], done.stderr[-2000:]
+
+
+def test_a_plugin_calling_os_exit_fails_its_cell_instead_of_ending_the_command(plug, tmp_path: Path,
+                                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """Code from outside the package runs in a worker process even with one worker and no time limit."""
+    algo = plug("os._exit(0)")
+    assert cli.main(["run", "--env", "CartPole-v1", "--algo", algo, *FAST, "--json"]) == 1
+    errors = _errors(capsys.readouterr().err)
+    assert len(errors) == 1 and f"{algo} demos=2 seed 0: its worker process died" in errors[0], errors
+    suite = _suite(tmp_path, [algo, "expert"])
+    assert _bench(suite, "--workers", "1") == 1
+    assert sorted(r["algo"] for r in Store().rows("plugs")) == ["expert", "expert"]

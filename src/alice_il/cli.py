@@ -278,6 +278,7 @@ def _expert_spec(a: argparse.Namespace, spec: str | None) -> str | None:
 
 def _cmd_run(a: argparse.Namespace) -> int:
     from alice_il.algorithms import api
+    from alice_il.experiments.backends import runs_user_code
     from alice_il.experiments.config import (
         ConfigError,
         RunConfig,
@@ -289,7 +290,13 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from alice_il.experiments.presets import apply_preset
     from alice_il.experiments.runner import cell_keys, run_cell, same_results
     from alice_il.experiments.suites import MAX_CELL_TIMEOUT
-    from alice_il.experiments.validate import check_data_dir, check_writable_dir, open_store, trust_expert
+    from alice_il.experiments.validate import (
+        check_cell,
+        check_data_dir,
+        check_writable_dir,
+        open_store,
+        trust_expert,
+    )
 
     check_data_dir()
     log_root = check_writable_dir(a.log_dir, "--log-dir") if a.log_dir else None
@@ -327,10 +334,11 @@ def _cmd_run(a: argparse.Namespace) -> int:
     store = None if a.no_store else open_store()
     key = cell_keys(cfg, [cfg.seed])[cfg.seed]
     before = store.get(key) if store else None
-    if a.cell_timeout is None:
+    if a.cell_timeout is None and not runs_user_code(cfg):
         row = run_cell(cfg, [cfg.seed], store=store, suite="cli", progress=not a.json, skip_done=False,
                        log_root=log_root)[0]
-    else:
+    else:  # a time limit, or code from outside the package: computed in a worker process, checked here first
+        check_cell(cfg, [cfg.seed], store)
         row = _run_in_child(cfg, store, key, log_root, a.cell_timeout)
     if before is not None and store is not None:  # the stored row is kept either way: say whether it reproduced
         diff = same_results(before, row)
@@ -347,9 +355,9 @@ def _cmd_run(a: argparse.Namespace) -> int:
     return 0
 
 
-def _run_in_child(cfg: Any, store: Any, key: str, log_root: Path | None, timeout: float) -> dict[str, Any]:
-    """``run --cell-timeout``: the cell computed in a worker process (killed after ``timeout``
-    seconds), its row stored here."""
+def _run_in_child(cfg: Any, store: Any, key: str, log_root: Path | None, timeout: float | None) -> dict[str, Any]:
+    """The cell computed in a worker process (killed after ``timeout`` seconds, if given), its row
+    stored here: ``run --cell-timeout``, and every cell that runs code from outside the package."""
     from alice_il.experiments.backends import Job, run_local
     from alice_il.experiments.runner import config_key, refs_key
 

@@ -128,13 +128,21 @@ def run_local(jobs: Sequence[Job], on_done: OnDone, workers: int, *, timeout: fl
     module docstring)."""
     fail = on_failed or _raise
     done = _split(on_done, fail)
-    if workers <= 1 and not timeout:
+    if workers <= 1 and not timeout and not any(runs_user_code(j.cell) for j in jobs):
         for i, job in enumerate(jobs):
             done(i, compute(job))
         return
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     _Pool(jobs, done, fail, max(1, workers), timeout or None).run()
+
+
+def runs_user_code(cell: RunConfig) -> bool:
+    """Whether a cell runs code from outside the package (a ``module:attr`` algorithm or expert, a
+    ``module:Env-vN`` env): such a cell is always computed in a worker process, so that code calling
+    ``os._exit`` or crashing the interpreter fails its cell instead of ending the command."""
+    return any(isinstance(spec, str) and ":" in spec and not spec.startswith("alice_il.")
+               for spec in (cell.algo, cell.env, cell.expert))
 
 
 class _Worker:
