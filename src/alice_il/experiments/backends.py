@@ -283,20 +283,22 @@ def _serve(conn: Connection, parent: int) -> None:
     Ctrl-C is the driver's to handle: it stops the workers."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _worker_init(parent)
-    while True:
-        try:
+    try:
+        while True:
             job = conn.recv()
-        except EOFError:
-            return
-        if job is None:
-            return
-        conn.send(("started", None))
-        rows = compute(job)
-        try:
-            conn.send(("done", rows))
-        except Exception as e:  # rows that do not pickle: the job failed, the worker goes on
-            conn.send(("done", [{_FAILED: f"{job_label(job)}: returning its rows failed: {describe_exception(e)}",
-                                 "detail": format_exception(e)}]))
+            if job is None:
+                return
+            conn.send(("started", None))
+            rows = compute(job)
+            try:
+                conn.send(("done", rows))
+            except (BrokenPipeError, EOFError, ConnectionError):
+                raise
+            except Exception as e:  # rows that do not pickle: the job failed, the worker goes on
+                conn.send(("done", [{_FAILED: f"{job_label(job)}: returning its rows failed: {describe_exception(e)}",
+                                     "detail": format_exception(e)}]))
+    except (BrokenPipeError, EOFError, ConnectionError):  # the driver is gone: nobody to report to
+        return
 
 
 def _worker_init(parent: int) -> None:
