@@ -534,12 +534,17 @@ def test_an_imported_row_whose_config_no_run_could_make_is_refused(config, patte
     assert not (data / "results.sqlite").exists()
 
 
-def test_an_imported_row_whose_fields_contradict_its_config_is_refused(data, tmp_path, export, capsys):
+@pytest.mark.parametrize("field, value, pattern", [
+    ("env", "Acrobot-v1", r"its env 'Acrobot-v1' is not its config's"),
+    ("return_mean", "high", r"its return_mean is 'high', not a number"),
+], ids=["env-not-its-configs", "metric-not-a-number"])
+def test_an_imported_row_whose_fields_are_not_a_runs_is_refused(field, value, pattern, data, tmp_path, export, capsys):
+    """Key and content hash recomputed, as a forger can: the row's own fields must still be a run's."""
     line = json.loads(export.read_text().splitlines()[0])
-    line["row"]["env"] = "Acrobot-v1"
+    line["row"][field] = value
     line["row"]["row_digest"] = row_digest(line["row"])
-    (tmp_path / "contra.jsonl").write_text(json.dumps(line) + "\n")
-    _refused(["results", "--import", tmp_path / "contra.jsonl"], capsys, r"its env 'Acrobot-v1' is not its config's")
+    (tmp_path / "edited.jsonl").write_text(json.dumps(line) + "\n")
+    _refused(["results", "--import", tmp_path / "edited.jsonl"], capsys, pattern)
 
 
 @pytest.mark.parametrize("field, value", [("config", 3), ("seed", "zero"), ("env", None), ("algo", [1])])
@@ -582,13 +587,6 @@ def test_a_symlinked_journal_is_refused_and_nothing_is_written_through_it(data, 
         _refused(argv, capsys, r"results store file .*results\.sqlite-journal is a symbolic link")
     assert not outside.exists()
 
-
-def test_an_imported_row_with_a_metric_that_is_not_a_number_is_refused(data, tmp_path, export, capsys):
-    line = json.loads(export.read_text().splitlines()[0])
-    line["row"]["return_mean"] = "high"
-    line["row"]["row_digest"] = row_digest(line["row"])
-    (tmp_path / "m.jsonl").write_text(json.dumps(line) + "\n")
-    _refused(["results", "--import", tmp_path / "m.jsonl"], capsys, r"its return_mean is 'high', not a number")
 
 
 def test_a_locked_store_says_so(data, monkeypatch, capsys):

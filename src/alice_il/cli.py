@@ -696,13 +696,11 @@ def _cmd_expert(a: argparse.Namespace) -> int:
     return 0
 
 
-def _one_line(e: BaseException) -> str:
-    return " ".join(str(e).split()) or type(e).__name__
-
-
 def _show_warning(message: Warning | str, category: type[Warning], *_: Any, **__: Any) -> None:
     """A warning is one line on stderr: ``warning: <message>``."""
-    print(f"warning: {_one_line(Exception(str(message)))}", file=sys.stderr)
+    from alice_il.utils import one_line
+
+    print(f"warning: {one_line(Exception(str(message)))}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -751,7 +749,7 @@ def _dispatch(a: argparse.Namespace, errors: tuple[type[BaseException], ...]) ->
 
     from alice_il.experiments.runner import CellFailed
     from alice_il.experiments.validate import check_env_vars
-    from alice_il.utils import interrupted_by_signal
+    from alice_il.utils import interrupted_by_signal, one_line
 
     try:
         check_env_vars()
@@ -760,16 +758,16 @@ def _dispatch(a: argparse.Namespace, errors: tuple[type[BaseException], ...]) ->
                 "algos": _cmd_algos, "results": _cmd_results}
         return cmds[a.cmd](a)
     except errors as e:
-        print(f"error: {_one_line(e)}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 2
     except CellFailed as e:  # a computation that started and failed (the one line names the cell and the cause)
-        print(f"error: {_one_line(e)}", file=sys.stderr)
+        print(f"error: {one_line(e)}", file=sys.stderr)
         return 1
     except BrokenPipeError:  # the reader went away (e.g. `| head`): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except (sqlite3.Error, OSError) as e:  # a file or database the checks could not foresee (disk full, a race)
-        print(f"error: {type(e).__name__}: {_one_line(e)}", file=sys.stderr)
+        print(f"error: {type(e).__name__}: {one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         if not interrupted_by_signal():  # raised by code, not by Ctrl-C

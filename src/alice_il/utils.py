@@ -155,6 +155,11 @@ def stable_hash(obj: Any, n: int = 12) -> str:
     return hashlib.sha256(blob).hexdigest()[:n]
 
 
+def one_line(e: BaseException) -> str:
+    """``e``'s message on one line (its type name when it has none)."""
+    return " ".join(str(e).split()) or type(e).__name__
+
+
 def describe_exception(e: BaseException) -> str:
     """``e`` as one line: its type and message, or ``called sys.exit(CODE)`` for a ``SystemExit``,
     and where it was raised — the innermost frame outside the standard library and installed

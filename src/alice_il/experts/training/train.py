@@ -29,7 +29,16 @@ from alice_il.experts.exported import (
 )
 from alice_il.experts.load import is_trusted
 from alice_il.experts.training.recipes import resolve_recipe
-from alice_il.utils import atomic_path, data_dir, inside_data, load_json, regular_file, stable_hash
+from alice_il.utils import (
+    atomic_path,
+    data_dir,
+    describe_exception,
+    inside_data,
+    load_json,
+    one_line,
+    regular_file,
+    stable_hash,
+)
 
 EVAL_SEED = 10_000  # evaluation episode i resets with EVAL_SEED + i (training seeds are small ints)
 #: checkpoints are compared (to pick one to export) on episodes reset with SELECT_SEED + i, never
@@ -179,16 +188,12 @@ def _check_resume_meta(ckpt: Path) -> None:
     try:
         meta = load_json(regular_file(path, "resume checkpoint meta", ExpertError).read_text())
     except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ExpertError(f"resume checkpoint {path} is unreadable ({_one_line(e)}); {fix}") from None
+        raise ExpertError(f"resume checkpoint {path} is unreadable ({one_line(e)}); {fix}") from None
     ok = isinstance(meta, dict) and all(isinstance(meta.get(k), int | float) and not isinstance(meta.get(k), bool)
                                         and meta[k] >= 0 for k in ("num_timesteps", "wall_s"))
     if not ok:
         raise ExpertError(f"resume checkpoint {path} is not a checkpoint's meta (it needs num_timesteps and wall_s, "
                           f"numbers >= 0); {fix}")
-
-
-def _one_line(e: BaseException) -> str:
-    return " ".join(str(e).split()) or type(e).__name__
 
 
 def _resume(resume: Callable[[], Any], ckpt: Path) -> Any:
@@ -198,7 +203,7 @@ def _resume(resume: Callable[[], Any], ckpt: Path) -> Any:
     except ExpertError:
         raise
     except Exception as e:  # SB3's loaders: a truncated zip, a buffer of another algorithm, a missing space
-        raise ExpertError(f"cannot resume from checkpoint {ckpt}: {type(e).__name__}: {_one_line(e)}; delete it to "
+        raise ExpertError(f"cannot resume from checkpoint {ckpt}: {describe_exception(e)}; delete it to "
                           "train from the start") from e
 
 
