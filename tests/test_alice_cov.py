@@ -211,7 +211,7 @@ def test_iterative_matches_bc_on_the_easy_setting():
     _, demos = _easy()
     bc_cfg = BCConfig(fit=FitConfig(steps=2000), val_fraction=0.2)
     bc = train_bc(demos, SPACE, bc_cfg, [0], progress=False).policies[0]
-    res = cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(iterations=1, episodes=3, iter_steps=1000, bc=bc_cfg),
+    res = cov_iterative(demos, "CartPole-v1", SPACE, IterativeConfig(iterations=1, episodes=3, bc=bc_cfg),
                                     [0], progress=False)
     r_bc = evaluate(bc, "CartPole-v1", n_episodes=10, seed=7, space=SPACE).return_mean
     r = evaluate(res.policies[0], "CartPole-v1", n_episodes=10, seed=7, space=SPACE).return_mean

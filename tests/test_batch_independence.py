@@ -155,7 +155,7 @@ CASES = [
     # 0 and 3; 1, 2 and 4 are gated), so alone, pair and batch train different subsets
     ("alice", {**SMALL["alice-cov"], "forward_options": {"episodes": 3, "steps_per_t": 5, "horizon": 30}}),
     ("alice-fail", {"variant": "forward", "episodes": 3, "steps_per_t": 3}),
-    ("alice-fail", {**SMALL["alice-fail"], "adversary_every": 3, "batch_size": 64}),
+    ("alice-fail", {**SMALL["alice-fail"], "batch_size": 64}),
     ("alice-fail", {**SMALL["alice-fail"], "adversary": "state-action"}),
     ("alice-cov-fail", {"variant": "forward", "episodes": 3, "steps_per_t": 3, "window": 2}),
 ]
@@ -170,11 +170,10 @@ def test_variants_alone_batched_and_unbatched_are_identical(algo: str, params: d
 
 @pytest.mark.parametrize("algo, params", [
     ("bc", {}),
-    ("alice-fail", {"iterations": 1, "episodes": 2, "steps": 10, "action_samples": 3}),
-    ("alice-fail", {"iterations": 1, "episodes": 2, "steps": 10, "action_samples": 3, "target_kl": 0.01}),
-    ("alice-cov-fail", {"iterations": 1, "episodes": 2, "steps": 10, "action_samples": 3, "adversary_every": 4}),
-    ("alice-cov-fail", {"variant": "forward", "episodes": 2, "steps_per_t": 2, "action_samples": 3, "window": 2}),
-], ids=["bc", "fail", "fail-target-kl", "cov-fail", "cov-fail-forward"])
+    ("alice-fail", {"iterations": 1, "episodes": 2, "steps": 10}),
+    ("alice-cov-fail", {"iterations": 1, "episodes": 2, "steps": 10}),
+    ("alice-cov-fail", {"variant": "forward", "episodes": 2, "steps_per_t": 2, "window": 2}),
+], ids=["bc", "fail", "cov-fail", "cov-fail-forward"])
 def test_continuous_actions_rows_are_batch_independent(algo: str, params: dict[str, Any],
                                                        evaluated: dict[int, list[str | None]]) -> None:
     cfg = RunConfig(env="Pendulum-v1", algo=algo, demos=3, steps=200, eval_episodes=2, heldout=1, hidden=(16,),

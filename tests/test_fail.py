@@ -7,12 +7,11 @@ import torch
 from alice_il.algorithms.alice import alice_cov_fail, alice_fail
 from alice_il.algorithms.alice.alice_cov_fail import CovFAILConfig
 from alice_il.algorithms.alice.alice_fail import FAILConfig
-from alice_il.algorithms.alice.fail_fit import fit_fail, pad, sample_actions
+from alice_il.algorithms.alice.fail_fit import fit_fail, pad
 from alice_il.algorithms.alice.fail_loss import (
-    PerState,
     Pooled,
     Rows,
-    approx_kl,
+    _payoff,
     embed,
     kernel_next,
     per_state_payoff,
@@ -29,7 +28,9 @@ from alice_il.algorithms.alice.mmd import (
     make_feature_map,
     median_heuristic,
     mmd2_unbiased,
+    payoff_scale,
     rbf_mmd2_gaussians,
+    witness,
 )
 from alice_il.algorithms.alice.nextstate import OneStep
 from alice_il.algorithms.api import Member, TrainInputs
@@ -180,7 +181,7 @@ def _expert_rows(demos, fmap_seed=0):
     sim = OneStep(CARTPOLE)
     tx = flatten(demos)
     nx = sim.enumerate(tx.states)
-    z = kernel_next(nx, "state")
+    z = kernel_next(nx)
     fmap = make_feature_map([tx.next_states.astype(np.float32)], [fmap_seed], n_features=128)
     g = np.minimum(tx.t * 3 // 120, 2)
     rows = Rows(x=pad([tx.obs]), z=pad([z]), n=np.array([len(tx)]), g=pad([g], torch.int64),
@@ -205,13 +206,11 @@ def test_expert_policy_has_zero_loss_and_a_wrong_one_gets_a_gradient(demos, spac
     e = embed(logits, rows, fmap, pcfg, space)
     diff = _full_diff(e, rows, mu_e)
     assert float((diff**2).sum(-1).max()) < 1e-10
-    for objective in ("mmd2", "mmd"):
-        pay, ok, mmd2 = pooled_payoff(e, rows.g, valid, mu_e, has_e, objective, 0.2, diff_groups=diff)
-        assert abs(float(mmd2.sum())) < 1e-5
-        if objective == "mmd2":  # payoff 2<diff, e>: zero with diff. (The unit-ball witness of "mmd" is
-            # diff / |diff|, a direction that is arbitrary when |diff| is rounding noise: no value to check.)
-            assert abs(float((pay * ok).sum().detach())) < 1e-5
-    pay, value = per_state_payoff(e, fmap(rows.target), "mmd", 0.2)
+    # the mmd2 payoff against the full-data witness, 2<diff, e>: zero. (The unit-ball witness of "mmd"
+    # is diff / |diff|, a direction that is arbitrary when |diff| is rounding noise: no value to check.)
+    f = torch.nn.functional.one_hot(rows.g, mu_e.shape[1]).float() @ diff[0]
+    assert abs(float((_payoff(e, witness(f, "mmd2")) * payoff_scale("mmd2")).sum().detach())) < 1e-5
+    pay, value = per_state_payoff(e, fmap(rows.target), "mmd")
     assert float(value.max()) < 1e-3
     # a wrong policy: always push left — positive MMD and a non-zero gradient on the policy
     model = EnsembleMLP([4, 64, 2], 1, seeds=[3])
@@ -221,21 +220,20 @@ def test_expert_policy_has_zero_loss_and_a_wrong_one_gets_a_gradient(demos, spac
     e = embed(out, rows, fmap, pcfg, space)
     for objective in ("mmd2", "mmd"):
         model.zero_grad()
-        pay, ok, mmd2 = pooled_payoff(e, rows.g, valid, mu_e, has_e, objective, 0.2)  # LOO witness on the batch
+        pay, ok, mmd2 = pooled_payoff(e, rows.g, valid, mu_e, has_e, objective)  # LOO witness on the batch
         assert float(mmd2.sum() / ok.sum()) > 1e-3
         ((pay * ok).sum() / ok.sum()).backward(retain_graph=True)
         gnorm = sum(float(p.grad.norm()) for p in model.parameters())
         assert gnorm > 1e-4
     model.zero_grad()
-    pay, value = per_state_payoff(e, fmap(rows.target), "mmd", 0.2)
+    pay, value = per_state_payoff(e, fmap(rows.target), "mmd")
     assert float(value.mean()) > 1e-2
     pay.mean().backward()
     assert sum(float(p.grad.norm()) for p in model.parameters()) > 1e-4
     # the authors' bug: an adversary that is never recomputed from its zero start gives zero gradient
     model.zero_grad()
-    pay, ok, _ = pooled_payoff(embed(model(rows.x), rows, fmap, pcfg, space), rows.g, valid, mu_e, has_e, "mmd2",
-                               0.2, diff_groups=torch.zeros_like(mu_e))
-    pay.sum().backward()
+    e = embed(model(rows.x), rows, fmap, pcfg, space)
+    _payoff(e, torch.zeros_like(e.emb)).sum().backward()
     assert sum(float(p.grad.abs().sum()) for p in model.parameters()) == 0.0
 
 
@@ -252,9 +250,9 @@ def test_minimising_the_fail_loss_moves_a_wrong_policy_towards_the_expert(demos,
 
     before = agree()
     cfg = FAILConfig(lr=3e-3)
-    objective = Pooled(fmap, mu_e, has_e, "mmd", cfg.ratio_clip)
-    _, _, div0, _ = fit_fail(model, rows, objective, cfg, 1, pcfg, space, [np.random.default_rng(0)])
-    _, _, div, _ = fit_fail(model, rows, objective, cfg, 300, pcfg, space, [np.random.default_rng(0)])
+    objective = Pooled(fmap, mu_e, has_e, "mmd")
+    _, div0 = fit_fail(model, rows, objective, cfg, 1, pcfg, space, [np.random.default_rng(0)])
+    _, div = fit_fail(model, rows, objective, cfg, 300, pcfg, space, [np.random.default_rng(0)])
     assert div[0] < 0.5 * div0[0]
     assert agree() > max(before, 0.6) + 0.1
 
@@ -279,11 +277,11 @@ def test_bootstrap_of_the_onpolicy_mmd2_resamples_whole_episodes(demos):
     horizon = max(len(tr) for tr in demos)
     _, _, joint_e = expert_embeddings(fmap, [z[t < 60]], [t[t < 60]], horizon, 4)
     rng = np.random.default_rng(0)
-    point1, one = onpolicy_mmd2_bootstrap(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state", rng, 20)
-    assert point1 == onpolicy_mmd2(fmap, 0, demos[:1], joint_e[0], horizon, 4, "state")
+    point1, one = onpolicy_mmd2_bootstrap(fmap, 0, demos[:1], joint_e[0], horizon, 4, rng, 20)
+    assert point1 == onpolicy_mmd2(fmap, 0, demos[:1], joint_e[0], horizon, 4)
     np.testing.assert_allclose(one, point1, rtol=1e-5)
-    point, boot = onpolicy_mmd2_bootstrap(fmap, 0, demos, joint_e[0], horizon, 4, "state", rng, 200)
-    assert point == onpolicy_mmd2(fmap, 0, demos, joint_e[0], horizon, 4, "state")
+    point, boot = onpolicy_mmd2_bootstrap(fmap, 0, demos, joint_e[0], horizon, 4, rng, 200)
+    assert point == onpolicy_mmd2(fmap, 0, demos, joint_e[0], horizon, 4)
     assert boot.shape == (200,) and boot.std() > 0 and boot.min() <= point <= boot.max()
 
 
@@ -298,8 +296,6 @@ def test_guarded_selection_keeps_the_start_unless_the_evidence_is_clear():
     discrete, continuous = space_of(make(CARTPOLE)), space_of(make("Pendulum-v1"))
     assert FAILConfig().selection_rule(discrete) == "mmd" and FAILConfig().selection_rule(continuous) == "mmd-guarded"
     assert FAILConfig(selection="last").selection_rule(continuous) == "last"
-    with pytest.raises(ValueError, match="guard_level"):
-        FAILConfig(guard_level=1.5).check()
 
 
 def test_continuous_score_function_gradient_is_finite_and_nonzero():
@@ -315,7 +311,7 @@ def test_continuous_score_function_gradient_is_finite_and_nonzero():
     acts = rng.uniform(-2, 2, (len(tx), K, 1)).astype(np.float32)
     nx = sim.step(tx.states, acts)
     target = sim.step(tx.states, tx.labels[:, None])
-    z, zt = kernel_next(nx, "obs"), kernel_next(target, "obs")[:, 0]
+    z, zt = kernel_next(nx), kernel_next(target)[:, 0]
     fmap = make_feature_map([zt], [0], n_features=64)
     x = torch.from_numpy(tx.obs)[None]
     with torch.no_grad():
@@ -325,80 +321,32 @@ def test_continuous_score_function_gradient_is_finite_and_nonzero():
     rows = Rows(x=x, z=torch.from_numpy(z)[None], n=np.array([len(tx)]), acts=torch.from_numpy(acts)[None], logp_old=lp_old)
     e = embed(model(x), rows, fmap, pcfg, sp)
     assert torch.allclose(e.ratio, torch.ones_like(e.ratio), atol=1e-5)  # θ = θ_old
-    pay, value = per_state_payoff(e, fmap(torch.from_numpy(zt)[None]), "mmd", 0.2)
+    pay, value = per_state_payoff(e, fmap(torch.from_numpy(zt)[None]), "mmd")
     pay.mean().backward()
     grads = [p.grad for p in model.parameters()]
     assert all(torch.isfinite(g).all() for g in grads) and sum(float(g.norm()) for g in grads) > 0
     assert float(value.mean()) > 0
 
 
-def _pendulum_rows(seed=0):
-    """Per-state (Loss 3) rows on Pendulum with K actions drawn from a Gaussian policy."""
-    env_id = "Pendulum-v1"
-    sp = space_of(make(env_id))
-    trajs = rollout(env_id, RandomPolicy(sp, seed=seed), 2, seed=3, record_states=True, max_steps=40)
-    tx = flatten(trajs)
-    sim = OneStep(env_id, cache=False)
-    pcfg = PolicyConfig(head="gaussian").resolved(sp)
-    model = EnsembleMLP([3, 32, 2], 1, seeds=[seed])
-    zt = kernel_next(sim.step(tx.states, tx.labels[:, None]), "obs")[:, 0]
-    fmap = make_feature_map([zt], [0], n_features=64)
-    rows = Rows(x=torch.from_numpy(tx.obs)[None], z=torch.zeros(0), n=np.array([len(tx)]),
-                target=torch.from_numpy(zt)[None], w=torch.ones(1, len(tx)))
-    rngs = [np.random.default_rng(seed)]
-
-    def resample(r):
-        return sample_actions(model, r, [tx.states], [sim], 6, rngs, pcfg, sp, "obs")
-
-    return model, resample(rows), resample, fmap, pcfg, sp, rngs
-
-
-def _kl_on_all_rows(model, rows, fmap, pcfg, sp):
-    with torch.no_grad():
-        e = embed(model(rows.x), rows, fmap, pcfg, sp)
-    return float(approx_kl(e.ratio, torch.ones(1, rows.x.shape[1]))[0])
-
-
-def test_target_kl_keeps_the_continuous_update_inside_its_trust_region():
-    """Without it, many Adam updates on one draw of actions carry π_θ far from π_old (the importance
-    ratios leave the clip range, the estimate is no longer valid: what broke FAIL on MuJoCo)."""
-    assert float(approx_kl(torch.ones(1, 3, 4), torch.ones(1, 3))[0]) == 0.0
-    r = torch.tensor([[[0.5, 2.0]]])
-    assert float(approx_kl(r, torch.ones(1, 1))[0]) == pytest.approx(((0.5 - 1 - np.log(0.5)) + (1 - np.log(2))) / 2)
-    kls = {}
-    for target in (0.0, 0.002):
-        model, rows, _, fmap, pcfg, sp, rngs = _pendulum_rows()
-        cfg = FAILConfig(lr=1e-3, batch_size=64, target_kl=target)
-        _, _, _, triggered = fit_fail(model, rows, PerState(fmap, "mmd", cfg.ratio_clip), cfg, 300, pcfg, sp, rngs)
-        kls[target] = (_kl_on_all_rows(model, rows, fmap, pcfg, sp), triggered)
-    assert kls[0.0][1] == 0 and kls[0.0][0] > 0.008  # 300 updates on one draw: 5x past the target
-    assert kls[0.002][1] == 1 and kls[0.002][0] < 0.005  # stopped at the boundary (no resample: the fit ends)
-    # with a resample function the fit redraws the actions instead and runs all its updates
-    model, rows, resample, fmap, pcfg, sp, rngs = _pendulum_rows()
-    cfg = FAILConfig(lr=1e-3, batch_size=64, target_kl=0.002)
-    rows, loss, _, triggered = fit_fail(model, rows, PerState(fmap, "mmd", cfg.ratio_clip), cfg, 300, pcfg, sp, rngs,
-                                        resample=resample)
-    assert triggered >= 2 and np.isfinite(loss).all()
-    assert _kl_on_all_rows(model, rows, fmap, pcfg, sp) < 0.005  # measured on the last draw
-    with pytest.raises(ValueError, match="target_kl"):
-        FAILConfig(target_kl=-1).check()
-
-
 def test_configs_are_strict():
-    with pytest.raises(ConfigError, match="adversary_every"):
-        from_dict(FAILConfig, {"adversary_evry": 2}, where="params")
-    for removed in ("objective", "features", "time_buckets", "start", "bc_weight", "resample_every", "standardize"):
-        with pytest.raises(ConfigError, match=removed):  # the chosen design: the paper's IPM, RFF features, the BC start
+    with pytest.raises(ConfigError, match="bandwidth"):
+        from_dict(FAILConfig, {"bandwidht": 2}, where="params")
+    # the chosen design: the paper's IPM, RFF features of next simulator states, the BC start, the
+    # exact adversary on every minibatch, no trust-region redraws, the fixed clip, K and guard level
+    for removed in ("objective", "features", "time_buckets", "start", "bc_weight", "resample_every", "standardize",
+                    "adversary_every", "kernel_input", "target_kl", "action_samples", "ratio_clip", "guard_level"):
+        with pytest.raises(ConfigError, match=removed):
             from_dict(FAILConfig, {removed: 1}, where="params")
+    for removed in ("adversary", "min_learner", "ratio_on", "self_normalize"):  # Loss 3: state adversary, state ratio
+        with pytest.raises(ConfigError, match=removed):
+            from_dict(CovFAILConfig, {removed: 1}, where="params")
     CovFAILConfig(variant="forward").check()
-    cfg = from_dict(CovFAILConfig, {"alpha": 0.5, "adversary_every": 5}, where="params")
+    cfg = from_dict(CovFAILConfig, {"alpha": 0.5, "window": 3}, where="params")
     cfg.check()
     with pytest.raises(ValueError, match="adversary"):
         FAILConfig(adversary="action").check()
     with pytest.raises(ValueError, match="stationary"):
         FAILConfig(adversary="state-action", variant="forward").check()
-    with pytest.raises(ValueError, match="alice-fail's"):
-        CovFAILConfig(adversary="state-action").check()
     with pytest.raises(ValueError, match="window"):
         CovFAILConfig(window=-1).check()
 
@@ -454,7 +402,7 @@ def _pair_rows(demos, space, history=2):
     xn, live = next_features(nx, prev, pcfg, space, norm)
     x = member_features(obs, prev, pcfg, space, norm)
     fmap = make_feature_map([tx.next_states.astype(np.float32)], [0], n_features=16)
-    rows = Rows(x=torch.from_numpy(x)[None], z=torch.from_numpy(kernel_next(nx, "state"))[None], n=np.array([len(x)]),
+    rows = Rows(x=torch.from_numpy(x)[None], z=torch.from_numpy(kernel_next(nx))[None], n=np.array([len(x)]),
                 g=torch.zeros(1, len(x), dtype=torch.int64), xn=torch.from_numpy(xn)[None], live=torch.from_numpy(live)[None])
     model = EnsembleMLP([x.shape[1], 8, 2], 1, seeds=[5])
 
@@ -479,11 +427,9 @@ def test_state_action_embedding_equals_brute_force(demos, space):
     # the payoff is ⟨f, e(s)⟩ for a fixed witness f, with a gradient through π(a|s) *and* π(a'|s'_a)
     out = model(rows.x).detach().requires_grad_()
     out_next = model(rows.xn.reshape(1, -1, rows.xn.shape[-1])).reshape(1, len(states), 2, 2).detach().requires_grad_()
-    from alice_il.algorithms.alice.fail_loss import _payoff
-
     e = embed(out, rows, fmap, pcfg, space, out_next)
     f = torch.randn(1, len(states), 2 * fmap.dim)
-    pay = _payoff(e, f, 0.2)
+    pay = _payoff(e, f)
     torch.testing.assert_close(pay, (f * e.emb).sum(-1), atol=1e-5, rtol=1e-5)
     pay.sum().backward()
     assert float(out.grad[0, :-1].abs().sum()) > 1e-4 and float(out_next.grad[0, :-1].abs().sum()) > 1e-4
@@ -492,7 +438,7 @@ def test_state_action_embedding_equals_brute_force(demos, space):
 
 def test_expert_state_action_embedding_is_the_mean_over_consecutive_pairs(demos):
 
-    z, a, t = next_pairs(demos, "state")
+    z, a, t = next_pairs(demos)
     assert len(z) == sum(len(tr) - 1 for tr in demos)
     fmap = make_feature_map([z], [0], n_features=16)
     mu, has, _ = expert_embeddings(fmap, [z], [t], 120, 3, [a], 2)
@@ -512,13 +458,13 @@ def test_state_action_adversary_gradient_is_nonzero_and_reaches_the_next_action(
     from alice_il.algorithms.alice.fail_fit import model_embed
 
     tx = flatten(demos)
-    pz, pa, pt = next_pairs(demos, "state")
+    pz, pa, pt = next_pairs(demos)
     mu_e, has_e, _ = expert_embeddings(fmap, [pz], [pt * 0], 120, 1, [pa], 2)
     assert len(tx)
     for objective in ("mmd", "mmd2"):
         model.zero_grad()
         e = model_embed(model, rows, fmap, pcfg, space)
-        pay, ok, mmd2 = pooled_payoff(e, rows.g, torch.ones(1, rows.x.shape[1]), mu_e, has_e, objective, 0.2)
+        pay, ok, mmd2 = pooled_payoff(e, rows.g, torch.ones(1, rows.x.shape[1]), mu_e, has_e, objective)
         assert float(mmd2.sum() / ok.sum()) > 1e-3
         ((pay * ok).sum() / ok.sum()).backward()
         assert sum(float(p.grad.norm()) for p in model.parameters()) > 1e-4
@@ -526,7 +472,7 @@ def test_state_action_adversary_gradient_is_nonzero_and_reaches_the_next_action(
     model.zero_grad()
     out_next = model(rows.xn.reshape(1, -1, rows.xn.shape[-1])).reshape(1, rows.x.shape[1], 2, 2)
     e = embed(model(rows.x).detach(), rows, fmap, pcfg, space, out_next)
-    pay, ok, _ = pooled_payoff(e, rows.g, torch.ones(1, rows.x.shape[1]), mu_e, has_e, "mmd", 0.2)
+    pay, ok, _ = pooled_payoff(e, rows.g, torch.ones(1, rows.x.shape[1]), mu_e, has_e, "mmd")
     ((pay * ok).sum() / ok.sum()).backward()
     assert sum(float(p.grad.norm()) for p in model.parameters()) > 1e-4
 
@@ -544,7 +490,7 @@ def test_state_action_adversary_refuses_continuous_actions():
 def test_cov_fail_forward_trains_a_time_indexed_policy(demos, space):
     from alice_il.policies.nonstationary import TimeIndexedPolicy
 
-    cfg = CovFAILConfig(variant="forward", episodes=3, steps_per_t=5, window=2, min_learner=4,
+    cfg = CovFAILConfig(variant="forward", episodes=3, steps_per_t=5, window=2,
                         bc=BCConfig(fit=FitConfig(steps=50)))
     res = cov_fail([demos], CARTPOLE, space, cfg, [0], progress=False)
     pol, info = res.policies[0], res.members[0].info
@@ -568,8 +514,8 @@ def test_cov_fail_forward_trains_a_time_indexed_policy(demos, space):
 
 @pytest.mark.parametrize("algo,params", [
     ("alice-fail", {"iterations": 1, "steps": 30, "episodes": 2}),
-    ("alice-fail", {"variant": "forward", "steps_per_t": 2, "episodes": 3, "adversary_every": 2}),
-    ("alice-cov-fail", {"iterations": 1, "steps": 30, "episodes": 2, "adversary_every": 3}),
+    ("alice-fail", {"variant": "forward", "steps_per_t": 2, "episodes": 3}),
+    ("alice-cov-fail", {"iterations": 1, "steps": 30, "episodes": 2}),
     ("alice-fail", {"iterations": 1, "steps": 30, "episodes": 2, "adversary": "state-action"}),
     ("alice-cov-fail", {"variant": "forward", "steps_per_t": 2, "episodes": 2, "window": 2}),
 ])
@@ -591,7 +537,7 @@ def test_continuous_actions_through_the_runner():
     from alice_il.experiments.runner import run_cell
 
     cfg = RunConfig(env="Pendulum-v1", algo="alice-fail", demos=2, steps=100, eval_episodes=2, heldout=0, max_steps=30,
-                    params={"iterations": 1, "steps": 10, "episodes": 2, "kernel_input": "obs", "action_samples": 4})
+                    params={"iterations": 1, "steps": 10, "episodes": 2})
     for r in run_cell(cfg, [0], store=None, progress=False):
         assert r["expert_queries"] == 0 and np.isfinite(r["loss"]) and np.isfinite(r["init_return"])
 
@@ -605,7 +551,7 @@ def test_continuous_fail_starts_from_the_library_bc_acting_bit_for_bit():
     from alice_il.experiments.runner import run_cell
 
     base = RunConfig(env="Pendulum-v1", algo="bc", demos=3, steps=150, eval_episodes=3, heldout=0, max_steps=40)
-    fail = replace(base, algo="alice-fail", params={"iterations": 0, "episodes": 2, "kernel_input": "obs"})
+    fail = replace(base, algo="alice-fail", params={"iterations": 0, "episodes": 2})
     bc, = run_cell(base, [3], store=None, progress=False)
     start, = run_cell(fail, [3], store=None, progress=False)
     assert start["init_return"] == start["return_mean"] == bc["return_mean"]

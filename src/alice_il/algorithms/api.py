@@ -30,7 +30,7 @@ An algorithm is one file: a config dataclass and one train function, registered 
 The registry (``REGISTRY``, in registration order) is the one list of algorithms: the CLI's
 choices, the report's order, the runner's checks, ``alice-il algos``, the docs' generated tables
 and the contract tests (with each spec's ``smoke_params``) all read it: a built-in algorithm is its
-module and its line in ``BUILTIN``. An algorithm outside the package plugs in by import path
+module and its line in ``BUILTIN`` (``algorithms/builtin.py``). An algorithm outside the package plugs in by import path
 (``--algo pkg.module:attr``, where ``attr`` is the decorated function), without registering
 globally (``resolve``).
 """
@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from alice_il.algorithms.builtin import BUILTIN
 from alice_il.algorithms.listing import _default_needs, describe, field_docs  # noqa: F401 (specs as text)
 from alice_il.envs import Space
 from alice_il.types import ConfigError, Policy, Trajectory
@@ -336,20 +337,6 @@ def load_builtin() -> None:
     """Import the package's algorithm modules (each registers itself), once."""
     for mod in BUILTIN:
         importlib.import_module(mod)
-
-
-#: The package's algorithm modules, in the order the report lists them.
-BUILTIN = (
-    "alice_il.algorithms.baselines",
-    "alice_il.algorithms.bc",
-    "alice_il.algorithms.dagger",
-    "alice_il.algorithms.dart",
-    "alice_il.algorithms.alice.alice_cov",
-    "alice_il.algorithms.alice.alice",
-    "alice_il.algorithms.alice.alice_fail",
-    "alice_il.algorithms.alice.alice_cov_fail",
-    "alice_il.algorithms.gail",
-)
 
 
 def resolve(name: str) -> Spec:

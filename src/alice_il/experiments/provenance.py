@@ -47,6 +47,7 @@ NOT_RESULT_AFFECTING = frozenset({
     "experiments/tables.py",
     "experiments/plots.py",
     "stats.py",
+    "algorithms/builtin.py",  # the list of built-in algorithm modules
     "algorithms/sections.py",  # the algorithms' report sections
     "algorithms/alice/sections.py",
     "science/",  # the exact toy-MDP computations and the scaling experiment: they write no row

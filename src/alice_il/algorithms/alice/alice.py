@@ -73,8 +73,6 @@ class AliceConfig:
     """N: weighted refits after the BC start of each α candidate (iterates 0..N are scored)."""
     episodes: int = 10
     """Learner roll-out episodes per iteration and seed (and of each candidate's scoring roll-outs)."""
-    iter_steps: int | None = None
-    """Gradient steps of each refit (None: the BC budget ``bc.fit.steps``)."""
     warm_start: bool = False
     """Refits start from the BC start's initialisation (with uniform weights: the BC start itself);
     True: from the previous iterate (needs ``refit_all = false``)."""

@@ -31,8 +31,6 @@ class IterativeConfig(CovConfig):
     """N: weighted refits after the BC start (iterates 0..N are scored)."""
     episodes: int = 10
     """Learner roll-out episodes per iteration and seed (the sample of d_π̂ⁱ)."""
-    iter_steps: int | None = None
-    """Gradient steps of each refit (None: the BC budget ``bc.fit.steps``)."""
     warm_start: bool = True
     """Refit from the previous iterate (True) or from the BC start's initialisation (False: each
     refit is a fresh fit of the aggregated weighted loss, so with uniform weights — α = 0, or a
@@ -71,8 +69,6 @@ class IterativeConfig(CovConfig):
         check_choice("selection", self.selection, SELECTIONS)
         check_range("iterations", self.iterations, 0, 1000, integer=True)
         check_range("episodes", self.episodes, 1, 100_000, integer=True)
-        if self.iter_steps is not None:
-            check_range("iter_steps", self.iter_steps, 1, 100_000_000, integer=True)
         check_range("alpha_eval", self.alpha_eval, 0, None)
         check_range("min_coverage", self.min_coverage, 0, 1)
         if self.min_coverage > 0 and self.bc.val_fraction <= 0:

@@ -8,38 +8,36 @@ policy per step); the loss on each is ``cov_fail.py``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
-from alice_il.algorithms.alice.alice_fail import FAILConfig
+from alice_il.algorithms.alice.alice_fail import FailSettings
 from alice_il.algorithms.alice.cov_fail import CovFailLoss, CovFailSteps
 from alice_il.algorithms.alice.fail_seed import NO_STATE_HINT, run_fail, stochastic
 from alice_il.algorithms.alice.forward import forward
 from alice_il.algorithms.alice.iterative import iterative
-from alice_il.algorithms.alice.ratio import CovConfig
+from alice_il.algorithms.alice.ratio import RatioConfig
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.sections import iterates
 
 
 @dataclass(frozen=True)
-class CovFAILConfig(FAILConfig, CovConfig):
-    """ALICE-Cov-FAIL settings: ``FAILConfig`` (the adversary sees next states: ``adversary = "state"``;
-    the objective is the per-state IPM ℓ_ipm of Loss 3) plus the ALICE-Cov ratio settings (``CovConfig``)."""
+class CovFAILConfig(FailSettings, RatioConfig):
+    """ALICE-Cov-FAIL settings: ``FailSettings`` (the adversary sees next states; the objective is the
+    per-state IPM ℓ_ipm of Loss 3) plus the density ratio's (``RatioConfig``: ``alpha``, ``ratio``,
+    ``clip``), on simulator states and self-normalised."""
 
     window: int = 5
     """Forward: steps t−w … t+w feed step t's fit (expert rows) and ratio (expert rows and roll-in states)."""
-    min_learner: int = 10
-    """Forward: fewer roll-in states than this in step t's window: uniform weights at t."""
+
+    ratio_on: ClassVar[str] = "state"
+    self_normalize: ClassVar[bool] = True
 
     def check(self) -> None:
         from alice_il.types import check_range
 
-        FAILConfig.check(self)
-        CovConfig.check(self)
+        FailSettings.check(self)
+        RatioConfig.check(self)
         check_range("window", self.window, 0, 100_000, integer=True)
-        check_range("min_learner", self.min_learner, 0, None, integer=True)
-        if self.adversary != "state":
-            raise ValueError("alice-cov-fail compares next states from the expert's states (the expert's action "
-                             "after s'(s*, a*) is not observed): use adversary='state' (the state-action "
-                             "adversary is alice-fail's)")
 
 
 @algorithm("alice-cov-fail", config=CovFAILConfig, needs={"demos", "sim_state"}, no_state_hint=NO_STATE_HINT, smoke_params={"iterations": 1, "episodes": 3, "steps": 20}, report_sections=(iterates,))

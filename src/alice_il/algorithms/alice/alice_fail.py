@@ -21,15 +21,14 @@ from alice_il.envs import Space
 
 VARIANTS = ("iterative", "forward")
 ADVERSARIES = ("state", "state-action")
-KERNEL_INPUTS = ("state", "obs")
 FAIL_SELECTIONS = ("mmd", "mmd-guarded", "last")
 
 
 @dataclass(frozen=True)
-class FAILConfig:
-    """ALICE-FAIL settings (``CovFAILConfig`` adds the density-ratio settings for Loss 3). The adversary
-    is the unit ball of an RBF-kernel RKHS (random Fourier features on kernel inputs standardised by
-    the expert's next states); the objective is the MMD itself (the IPM, the paper's)."""
+class FailSettings:
+    """What ALICE-FAIL and ALICE-Cov-FAIL share: the schedule, the refits and the adversary, the
+    unit ball of an RBF-kernel RKHS (random Fourier features of next simulator states, standardised
+    by the expert's next states); the objective is the MMD itself (the IPM, the paper's)."""
 
     variant: str = "iterative"
     """iterative (stationary policy, Algorithm 1) | forward (one policy per time step)."""
@@ -51,56 +50,30 @@ class FAILConfig:
     """RFF dimension D (D/2 frequencies, cos and sin): more features, a closer kernel approximation."""
     bandwidth: float = 0.0
     """RBF bandwidth σ in standardised units; 0 = median heuristic on the expert's next states."""
-    adversary_every: int = 1
-    """Recompute the witness every K updates (1: on each minibatch, the exact gradient; K > 1: on all
-    rows, held K updates — cheaper, a stale witness still lower-bounds the divergence)."""
-    adversary: str = "state"
-    """What the adversary sees: state (f(s'), the paper's) | state-action (f(s', a'), a' the policy's
-    next action, the paper's footnote; iterative ALICE-FAIL, discrete actions)."""
-    kernel_input: str = "state"
-    """What the adversary sees of a next state: state (simulator state) | obs (the env's observation)."""
-    action_samples: int = 8
-    """Continuous actions: K sampled actions per state for the score-function gradient."""
-    ratio_clip: float = 0.2
-    """Continuous actions: PPO clip c on π_θ / π_old."""
-    target_kl: float = 0.0
-    """Continuous actions: trust region. When the minibatch estimate of KL(π_old ‖ π_θ) exceeds it,
-    redraw the K actions from the current policy (iterative) or end the fit (forward). 0 = off."""
     selection: str | None = None
     """Iterative: which iterate to return — mmd (lowest on-policy MMD² to the demos) | mmd-guarded
-    (the same among the start and the iterates whose MMD² is below the start's in at least
-    ``guard_level`` of 1,000 resamples of their roll-out episodes: keep the start unless the
-    evidence is clear) | last. None: mmd for discrete actions, mmd-guarded for continuous ones."""
-    guard_level: float = 0.95
-    """mmd-guarded: the share of bootstrap resamples in which an iterate must beat the start."""
+    (the same among the start and the iterates whose MMD² is below the start's in at least 95% of
+    1,000 resamples of their roll-out episodes: keep the start unless the evidence is clear) | last.
+    None: mmd for discrete actions, mmd-guarded for continuous ones."""
     bc: BCConfig = field(default_factory=BCConfig)
     """The learner class and the BC start's optimisation settings (set by the caller)."""
 
     def check(self) -> None:
         from alice_il.types import check_choice, check_range
 
-        for name, value, allowed in (("variant", self.variant, VARIANTS), ("kernel_input", self.kernel_input, KERNEL_INPUTS),
-                                     ("adversary", self.adversary, ADVERSARIES)):
-            check_choice(name, value, allowed)
+        check_choice("variant", self.variant, VARIANTS)
         if self.selection is not None:
             check_choice("selection", self.selection, FAIL_SELECTIONS)
-        if self.adversary == "state-action" and self.variant != "iterative":
-            raise ValueError("adversary='state-action' needs a stationary policy (the learner's next action comes from "
-                             "the same π): use variant='iterative', or adversary='state' with variant='forward'")
         for key, number, lo, hi in (("iterations", self.iterations, 0, 1000), ("episodes", self.episodes, 1, 100_000),
                                     ("steps", self.steps, 0, 100_000_000), ("steps_per_t", self.steps_per_t, 1, 100_000_000),
-                                    ("batch_size", self.batch_size, 2, 1_000_000), ("adversary_every", self.adversary_every, 1, None),
-                                    ("action_samples", self.action_samples, 2, 10_000)):
+                                    ("batch_size", self.batch_size, 2, 1_000_000)):
             check_range(key, number, lo, hi, integer=True)
         check_range("n_features", self.n_features, 2, 100_000, integer=True)
         if self.n_features % 2:
             raise ValueError(f"n_features must be an even number >= 2, got {self.n_features}")
         if self.lr is not None:
             check_range("lr", self.lr, 0, None, lo_open=True)
-        check_range("ratio_clip", self.ratio_clip, 0, 1, lo_open=True, hi_open=True)
-        check_range("guard_level", self.guard_level, 0, 1)
-        for key, x in (("bandwidth", self.bandwidth), ("target_kl", self.target_kl)):
-            check_range(key, x, 0, None)
+        check_range("bandwidth", self.bandwidth, 0, None)
 
     def learning_rate(self, space: Space) -> float:
         """The refits' Adam learning rate for actions in ``space`` (``lr``'s None rule)."""
@@ -113,6 +86,24 @@ class FAILConfig:
         if self.selection is not None:
             return self.selection
         return "mmd" if space.discrete else "mmd-guarded"
+
+
+@dataclass(frozen=True)
+class FAILConfig(FailSettings):
+    """ALICE-FAIL settings: ``FailSettings`` and what the adversary compares."""
+
+    adversary: str = "state"
+    """What the adversary sees: state (f(s'), the paper's) | state-action (f(s', a'), a' the policy's
+    next action, the paper's footnote; iterative ALICE-FAIL, discrete actions)."""
+
+    def check(self) -> None:
+        from alice_il.types import check_choice
+
+        FailSettings.check(self)
+        check_choice("adversary", self.adversary, ADVERSARIES)
+        if self.adversary == "state-action" and self.variant != "iterative":
+            raise ValueError("adversary='state-action' needs a stationary policy (the learner's next action comes from "
+                             "the same π): use variant='iterative', or adversary='state' with variant='forward'")
 
 
 @algorithm("alice-fail", config=FAILConfig, needs={"demos", "sim_state"}, no_state_hint=NO_STATE_HINT, smoke_params={"iterations": 1, "episodes": 3, "steps": 20}, report_sections=(iterates,))

@@ -87,7 +87,7 @@ class CovLoss:
         self.evidence = [Evidence(m, a, np.flatnonzero(self.rows.member == m), self.pool.val_idx[m])
                          for m in range(len(task.seeds)) for a in cfg.alphas]
         self.loss = cov(base(self.pcfg, task.space))
-        self.refit_cfg = replace(cfg.bc.fit, steps=cfg.iter_steps if cfg.iter_steps is not None else cfg.bc.fit.steps)
+        self.refit_cfg = cfg.bc.fit  # each refit has the BC budget
         self.W = _Aggregate()
 
     def start(self) -> tuple[list[int], list[LearnerPolicy]]:

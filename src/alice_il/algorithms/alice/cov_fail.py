@@ -39,6 +39,9 @@ from alice_il.types import Trajectory, flatten
 if TYPE_CHECKING:
     from alice_il.algorithms.alice.alice_cov_fail import CovFAILConfig
 
+#: Forward: fewer roll-in states than this in step t's window: uniform weights at t.
+MIN_LEARNER = 10
+
 
 class CovFailLoss(FailIterative):
     """Loss 3 on the iterative schedule: refits on the expert rows, weighted by the latest ratio
@@ -52,7 +55,7 @@ class CovFailLoss(FailIterative):
         _, _, self.joint_e = expert_embeddings(self.fmap, [s.expert_z for s in self.seeds],
                                                [s.expert_t for s in self.seeds], self.horizon, TIME_BUCKETS)
         self.rows, self.experts = _expert_rows(task.demos, self.seeds, cfg, self.pcfg, task.space)
-        self.objective = PerState(self.fmap, "mmd", cfg.ratio_clip)
+        self.objective = PerState(self.fmap, "mmd")
 
     def aggregate(self, i: int, s: SeedState, trajs: list[Trajectory]) -> dict[str, Any]:
         return self.experts[s.index].reweigh(i, trajs, self.cfg, self.pcfg, self.space)
@@ -75,7 +78,7 @@ class CovFailSteps(FailStages):
     def __init__(self, task: TrainInputs, cfg: CovFAILConfig, start: list[LearnerPolicy]) -> None:
         super().__init__(task, cfg, start)
         self.rows, self.experts = _expert_rows(task.demos, self.seeds, cfg, self.pcfg, task.space)
-        self.objective = PerState(self.fmap, "mmd", cfg.ratio_clip)
+        self.objective = PerState(self.fmap, "mmd")
 
     def start(self) -> tuple[int, int]:
         out = super().start()
@@ -139,11 +142,11 @@ def _expert_rows(demo_sets: Sequence[list[Trajectory]], members: Sequence[SeedSt
         xs.append(member_features(tx.obs, tx.prev_acts, pcfg, space, mem.start))
         experts.append(_ExpertSide(mem, tx.states, ratio_inputs(tx.obs, tx.states, tx.t, cfg, pcfg, space), tx.t))
         if space.discrete:
-            z = kernel_next(mem.sim.enumerate(tx.states), cfg.kernel_input)
+            z = kernel_next(mem.sim.enumerate(tx.states))
             zs.append(z)
             tgts.append(z[np.arange(len(z)), tx.labels])
         else:
-            tgts.append(kernel_next(mem.sim.step(tx.states, tx.labels[:, None]), cfg.kernel_input)[:, 0])
+            tgts.append(kernel_next(mem.sim.step(tx.states, tx.labels[:, None]))[:, 0])
     n = np.array([len(x) for x in xs])
     rows = Rows(x=pad(xs), z=pad(zs) if space.discrete else torch.zeros(0), n=n, target=pad(tgts),
                 w=torch.ones((len(xs), int(n.max()))))
@@ -184,7 +187,7 @@ class _Lane:
             return np.zeros(0)
         lx = [(x, t - k) for k, x in enumerate(reversed(self.seen[max(0, t - w):]))]
         lx += _lookahead(ro, model, self.expert.member.index, w, t, cfg, pcfg, space)
-        if sum(len(x) for x, _ in lx) < max(cfg.min_learner, 1) or len(rows) < 2:
+        if sum(len(x) for x, _ in lx) < MIN_LEARNER or len(rows) < 2:
             self.uniform += 1
             return np.ones(len(rows))
         span = float(2 * w + 1)

@@ -40,6 +40,7 @@ class FailLoss(FailIterative):
     """Loss 2 on the iterative schedule: refits on the aggregated roll-in states D."""
 
     algo, div_key, stream = "alice-fail", "losses/fail_mmd2", 1
+    cfg: FAILConfig
 
     def __init__(self, task: TrainInputs, cfg: FAILConfig, start: list[LearnerPolicy]) -> None:
         super().__init__(task, cfg, start)
@@ -47,10 +48,10 @@ class FailLoss(FailIterative):
         mu_e, has_e, self.joint_e = expert_embeddings(fmap, [s.expert_z for s in seeds], [s.expert_t for s in seeds],
                                                       horizon, TIME_BUCKETS)
         if cfg.adversary == "state-action":
-            pairs = [next_pairs(trajs, cfg.kernel_input) for trajs in task.demos]
+            pairs = [next_pairs(trajs) for trajs in task.demos]
             mu_e, has_e, _ = expert_embeddings(fmap, [z for z, _, _ in pairs], [t for _, _, t in pairs], horizon,
                                                TIME_BUCKETS, [a for _, a, _ in pairs], task.space.n_actions)
-        self.objective = Pooled(fmap, mu_e, has_e, "mmd", cfg.ratio_clip)
+        self.objective = Pooled(fmap, mu_e, has_e, "mmd")
 
     def aggregate(self, i: int, s: SeedState, trajs: list[Trajectory]) -> dict[str, Any]:
         """Add a roll-out's states to the seed's D: policy inputs, simulator states (to resample
@@ -63,7 +64,7 @@ class FailLoss(FailIterative):
         s.aggregate(x=member_features(obs, prev, pcfg, space, s.start), states=states, g=bucket(t, self.horizon, TIME_BUCKETS))
         if space.discrete:
             nx = s.sim.enumerate(states)
-            s.aggregate(z=kernel_next(nx, cfg.kernel_input))
+            s.aggregate(z=kernel_next(nx))
             if cfg.adversary == "state-action":
                 xn, live = next_features(nx, prev, pcfg, space, s.start)
                 s.aggregate(xn=xn, live=live)
@@ -92,7 +93,7 @@ class FailSteps(FailStages):
     algo, div_key, stream = "alice-fail", "losses/fail_mmd2", 2
 
     def step(self, t: int) -> tuple[Rows, list[np.ndarray], Objective, dict[str, Any]] | None:
-        cfg, pcfg, space = self.cfg, self.pcfg, self.space
+        pcfg, space = self.pcfg, self.space
         exp_z = [s.expert_z[s.expert_t == t] for s in self.seeds]
         n_alive = np.array([ln.alive.sum() for ln in self.lanes])
         if n_alive.max() == 0 or all(len(z) == 0 for z in exp_z):
@@ -103,14 +104,14 @@ class FailSteps(FailStages):
             xs.append(member_features(ln.obs[ii], ln.prev[ii], pcfg, space, ln.member.start))
             nx: Next | None = ln.member.sim.enumerate(ln.states[ii]) if space.discrete else None
             if nx is not None:
-                zs.append(kernel_next(nx, cfg.kernel_input))
+                zs.append(kernel_next(nx))
             self.nxs.append(nx)
         n = np.array([len(ii) for ii in self.live], dtype=np.int64)
         rows = Rows(x=pad(xs), z=pad(zs) if space.discrete else torch.zeros(0), n=n,
                     g=torch.zeros((len(self.lanes), max(int(n.max()), 1)), dtype=torch.int64))
         mu_e, has_e = _step_expert(self.fmap, exp_z)
         # seeds without learner rows or expert rows at t keep their policy (zero loss)
-        objective = Pooled(self.fmap, mu_e, has_e & torch.from_numpy(n_alive > 1)[:, None], "mmd", cfg.ratio_clip)
+        objective = Pooled(self.fmap, mu_e, has_e & torch.from_numpy(n_alive > 1)[:, None], "mmd")
         states = [ln.states[ii] for ln, ii in zip(self.lanes, self.live)]
         return rows, states, objective, {"alive_mean": float(n_alive.mean())}
 

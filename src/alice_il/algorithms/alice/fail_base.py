@@ -28,7 +28,7 @@ from alice_il.policies import LearnerPolicy
 from alice_il.types import Trajectory
 
 if TYPE_CHECKING:
-    from alice_il.algorithms.alice.alice_fail import FAILConfig
+    from alice_il.algorithms.alice.alice_fail import FailSettings
 
 
 class FailIterative:
@@ -45,7 +45,7 @@ class FailIterative:
     objective: Objective
     joint_e: torch.Tensor
 
-    def __init__(self, task: TrainInputs, cfg: FAILConfig, start: list[LearnerPolicy]) -> None:
+    def __init__(self, task: TrainInputs, cfg: FailSettings, start: list[LearnerPolicy]) -> None:
         self.task, self.cfg, self.starts = task, cfg, start
         self.space, self.pcfg = task.space, cfg.bc.policy.resolved(task.space)
         self.episodes, self.iterations = cfg.episodes, cfg.iterations
@@ -59,7 +59,7 @@ class FailIterative:
     def visit(self, i: int, run: Run, policy: LearnerPolicy, trajs: list[Trajectory]) -> dict[str, Any]:
         s = self.seeds[run.index]
         onp, boot = onpolicy_mmd2_bootstrap(self.fmap, s.index, trajs, self.joint_e[s.index], self.horizon, TIME_BUCKETS,
-                                            self.cfg.kernel_input, streams.rng(s.seed, "fail-bootstrap", i), BOOTSTRAP)
+                                            streams.rng(s.seed, "fail-bootstrap", i), BOOTSTRAP)
         s.onp.append(onp)
         s.boot.append(boot)
         row: dict[str, Any] = {"mmd2/onpolicy": onp}
@@ -69,12 +69,12 @@ class FailIterative:
 
     def refit(self, i: int, policies: list[LearnerPolicy], history: list[dict[str, Any]]) -> list[LearnerPolicy]:
         rows, states = self.train_rows()
-        loss, div, n_kl = refit(self.model, rows, states, [s.sim for s in self.seeds], [s.rng for s in self.seeds],
-                                self.objective, self.cfg, self.pcfg, self.space)
+        loss, div = refit(self.model, rows, states, [s.sim for s in self.seeds], [s.rng for s in self.seeds],
+                          self.objective, self.cfg, self.pcfg, self.space)
         for s in self.seeds:
             s.div.append(div[s.index])
             history[s.index - len(self.seeds)].update({"losses/surrogate": float(loss[s.index]),
-                                                       self.div_key: float(div[s.index]), "fail/kl_redraws": n_kl})
+                                                       self.div_key: float(div[s.index])})
         return snapshot(self.model, self.pcfg, self.space, self.starts)
 
     def result(self, runs: list[Run], iterates: list[list[LearnerPolicy]], history: list[dict[str, Any]]) -> TrainResult:
@@ -103,7 +103,7 @@ class FailStages:
     div_key = ""
     stream = 0
 
-    def __init__(self, task: TrainInputs, cfg: FAILConfig, start: list[LearnerPolicy]) -> None:
+    def __init__(self, task: TrainInputs, cfg: FailSettings, start: list[LearnerPolicy]) -> None:
         self.task, self.cfg, self.starts = task, cfg, start
         self.space, self.pcfg = task.space, cfg.bc.policy.resolved(task.space)
         self.horizon, self.fmap, self.seeds = setup(task.demos, task.env_id, task.space, cfg, task.seeds, start,
@@ -123,9 +123,8 @@ class FailStages:
             return False
         rows, states, objective, fields = step
         if not self.space.discrete:
-            rows = sample_actions(self.model, rows, states, [s.sim for s in self.seeds], self.cfg.action_samples,
-                                  self.rngs, self.pcfg, self.space, self.cfg.kernel_input)
-        _, loss, div, _ = fit_fail(self.model, rows, objective, self.cfg, self.cfg.steps_per_t, self.pcfg, self.space,
+            rows = sample_actions(self.model, rows, states, [s.sim for s in self.seeds], self.rngs, self.pcfg, self.space)
+        loss, div = fit_fail(self.model, rows, objective, self.cfg, self.cfg.steps_per_t, self.pcfg, self.space,
                                    self.rngs)
         for m, ln in enumerate(self.lanes):
             ln.snaps.append(self.model.member_state(m))

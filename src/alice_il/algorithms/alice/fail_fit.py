@@ -8,7 +8,7 @@ simulator and stream, and wherever rows are padded a forward pass runs per membe
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,11 +18,9 @@ from alice_il.algorithms.alice.fail_loss import (
     Embedding,
     Objective,
     Rows,
-    approx_kl,
     batch,
     embed,
     kernel_next,
-    over_all_rows,
 )
 from alice_il.algorithms.alice.mmd import FeatureMap
 from alice_il.algorithms.alice.nextstate import Next, OneStep
@@ -32,7 +30,7 @@ from alice_il.policies import EnsembleMLP, LearnerPolicy, PolicyConfig, decode, 
 from alice_il.policies.heads import sample
 
 if TYPE_CHECKING:
-    from alice_il.algorithms.alice.alice_fail import FAILConfig
+    from alice_il.algorithms.alice.alice_fail import FailSettings
 
 
 def pad(arrays: Sequence[np.ndarray], dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -82,18 +80,23 @@ def next_features(nx: Next, prev: np.ndarray, pcfg: PolicyConfig, space: Space,
     return x.reshape(n, A, -1), (~nx.terminated).astype(np.float32)
 
 
-def sample_actions(model: EnsembleMLP, rows: Rows, states: Sequence[np.ndarray], sims: Sequence[OneStep], K: int,
-                   rngs: Sequence[np.random.Generator], pcfg: PolicyConfig, space: Space, kernel_input: str) -> Rows:
-    """Continuous actions: draw K actions per row from the current policy and step the simulator."""
+#: Continuous actions: K actions drawn per state for the score-function gradient.
+ACTION_SAMPLES = 8
+
+
+def sample_actions(model: EnsembleMLP, rows: Rows, states: Sequence[np.ndarray], sims: Sequence[OneStep],
+                   rngs: Sequence[np.random.Generator], pcfg: PolicyConfig, space: Space) -> Rows:
+    """Continuous actions: draw ``ACTION_SAMPLES`` actions per row from the current policy and step
+    the simulator."""
     zs, acts, logps = [], [], []
     for s, (st, rng) in enumerate(zip(states, rngs)):
         n = int(rows.n[s])
         with torch.no_grad():
             mean, log_std = decode(model.member_forward(s, rows.x[s, :n]), pcfg, space)
         assert log_std is not None
-        a, lp = sample(mean.numpy(), log_std.numpy(), space, rng, K)
+        a, lp = sample(mean.numpy(), log_std.numpy(), space, rng, ACTION_SAMPLES)
         nx = sims[s].step(st, np.clip(a, space.low, space.high))
-        zs.append(kernel_next(nx, kernel_input))
+        zs.append(kernel_next(nx))
         acts.append(a)
         logps.append(lp)
     return rows._replace(z=pad(zs), acts=pad(acts), logp_old=pad(logps))
@@ -109,37 +112,21 @@ def model_embed(model: EnsembleMLP, b: Rows, fmap: FeatureMap, pcfg: PolicyConfi
     return embed(model(b.x), b, fmap, pcfg, space, out_next)
 
 
-def fit_fail(
-    model: EnsembleMLP, rows: Rows, objective: Objective, cfg: FAILConfig, steps: int, pcfg: PolicyConfig,
-    space: Space, rngs: Sequence[np.random.Generator], *, resample: Callable[[Rows], Rows] | None = None,
-) -> tuple[Rows, np.ndarray, np.ndarray, int]:
-    """``steps`` Adam updates of ``objective`` on ``rows``.
-
-    Returns the (possibly resampled) rows, the per-member mean loss and divergence estimate over
-    the last quarter of the updates made, and how often ``target_kl`` triggered (a redraw through
-    ``resample``, or without it the end of the fit).
-    """
+def fit_fail(model: EnsembleMLP, rows: Rows, objective: Objective, cfg: FailSettings, steps: int, pcfg: PolicyConfig,
+             space: Space, rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+    """``steps`` Adam updates of ``objective`` on ``rows``; returns the per-member mean loss and
+    divergence estimate over the last quarter of the updates."""
     S = len(rows.n)
     opt = FastAdamW(list(model.parameters()), cfg.learning_rate(space), 0.0)  # Adam: AdamW without weight decay
-    held: torch.Tensor | None = None
     tail = max(1, steps // 4)
     loss_acc, div_acc = np.zeros(S), np.zeros(S)
-    n_acc, triggered = 0, 0
+    n_acc = 0
     last = (np.zeros(S), np.zeros(S))
     for step in range(steps):
-        if cfg.adversary_every > 1 and step % cfg.adversary_every == 0:
-            emb = over_all_rows(rows, lambda b: model_embed(model, b, objective.fmap, pcfg, space).emb)
-            held = objective.held_witness(emb, rows)
         idx, valid = indices(rows.n, cfg.batch_size, rngs)
         b = batch(rows, idx)
         e = model_embed(model, b, objective.fmap, pcfg, space)
-        if cfg.target_kl > 0 and e.ratio is not None and approx_kl(e.ratio, valid).max() > cfg.target_kl:
-            triggered += 1
-            if resample is None:
-                break
-            rows = resample(rows)
-            continue
-        loss, div = objective.minibatch(e, b, valid, idx, held)
+        loss, div = objective.minibatch(e, b, valid)
         opt.zero_grad()
         loss.sum().backward()
         opt.step()
@@ -148,26 +135,20 @@ def fit_fail(
             loss_acc += last[0]
             div_acc += last[1]
             n_acc += 1
-    if n_acc == 0:  # the fit ended (target_kl) before the tail: report its last update
-        return rows, last[0], last[1], triggered
-    return rows, loss_acc / n_acc, div_acc / n_acc, triggered
+    if n_acc == 0:  # no update (steps = 0)
+        return last
+    return loss_acc / n_acc, div_acc / n_acc
 
 
 def refit(model: EnsembleMLP, rows: Rows, states: Sequence[np.ndarray], sims: Sequence[OneStep],
-          rngs: Sequence[np.random.Generator], objective: Objective, cfg: FAILConfig, pcfg: PolicyConfig,
-          space: Space) -> tuple[np.ndarray, np.ndarray, int]:
+          rngs: Sequence[np.random.Generator], objective: Objective, cfg: FailSettings, pcfg: PolicyConfig,
+          space: Space) -> tuple[np.ndarray, np.ndarray]:
     """One refit on the iterative schedule: ``cfg.steps`` updates of ``objective`` on ``rows``
-    (continuous: K actions per row drawn from ``states[m]``, redrawn by ``target_kl``); returns the
-    per-member loss and divergence and how often ``target_kl`` triggered."""
-    resample = None
+    (continuous: the actions of every row drawn from ``states[m]`` first); returns the per-member
+    loss and divergence."""
     if not space.discrete:
-
-        def resample(r: Rows) -> Rows:
-            return sample_actions(model, r, states, sims, cfg.action_samples, rngs, pcfg, space, cfg.kernel_input)
-
-        rows = resample(rows)
-    _, loss, div, n_kl = fit_fail(model, rows, objective, cfg, cfg.steps, pcfg, space, rngs, resample=resample)
-    return loss, div, n_kl
+        rows = sample_actions(model, rows, states, sims, rngs, pcfg, space)
+    return fit_fail(model, rows, objective, cfg, cfg.steps, pcfg, space, rngs)
 
 
 def ensemble(policies: Sequence[LearnerPolicy]) -> EnsembleMLP:

@@ -6,24 +6,23 @@ and their closed-form witnesses (ALICE-FAIL's Loss 2 and ALICE-Cov-FAIL's Loss 3
 expert's next states). For embeddings μ_L (learner) and μ_E (expert) the best response is
 closed form; ``objective="mmd2"`` plays the variational form ‖μ_L − μ_E‖² = max_f 2⟨f, μ_L − μ_E⟩
 − ‖f‖² (f = μ_L − μ_E), ``"mmd"`` the unit-ball witness w = (μ_L − μ_E)/‖μ_L − μ_E‖. The learner
-minimises the payoff with f held fixed, so with the adversary recomputed every update
-(``adversary_every=1``) its gradient is exactly ∇MMD² (or ∇MMD); every K updates, f is
-recomputed on all rows and held for K updates (a stale f still gives a valid lower bound).
-A never-recomputed f that is zero or constant gives zero gradient — the authors' bug.
+minimises the payoff with f held fixed and the adversary recomputed on every minibatch, so its
+gradient is exactly ∇MMD² (or ∇MMD). A never-recomputed f that is zero or constant gives zero
+gradient — the authors' bug.
 
 **Next states** (``alice.nextstate``): reset the simulator to s and step once per candidate
 action. *Discrete*: every action, so the learner's embedding of state s is e(s) = Σ_a π(a|s)
 φ(s'_a) and the loss is exactly differentiable in π. Next states of fixed rows are computed once
 per fit (deterministic dynamics are cached), so training is pure tensor ops.
 *Continuous*: K actions a_k ~ π_old(·|s) per state (π_old = the policy when they were drawn,
-redrawn every iteration and by the ``target_kl`` trust region). With ρ_k = π_θ(a_k|s)/π_old(a_k|s)
+redrawn every iteration). With ρ_k = π_θ(a_k|s)/π_old(a_k|s)
 the embedding is the self-normalised ê(s) = Σ ρ_k φ(s'_k) / Σ ρ_k and the gradient of ⟨f, ê⟩ is
 the score-function (REINFORCE) estimator with the witness value as payoff,
     ∇ ≈ (1/K) Σ_k (f(s'_k) − b_k) ∇ log π_θ(a_k|s),   b_k = leave-one-out mean of f over the
 other K − 1 samples, which is independent of a_k, so the estimator stays unbiased at θ = θ_old while
 the baseline removes the state-level payoff that is common to all K samples. Its variance is
 Var_a[f(s'_a)] ‖∇log π‖² / K per state (the baseline removes E_a[f(s'_a)]² from the second moment);
-away from θ_old the ratio is PPO-clipped to [1 − c, 1 + c] (``ratio_clip``), which also bounds it.
+away from θ_old the ratio is PPO-clipped to [1 − c, 1 + c] (c = ``RATIO_CLIP``), which also bounds it.
 
 **Minibatch witnesses are leave-one-out**: row i's witness uses the learner rows of its group
 other than i (and the exact expert embedding of the group), so the minibatch loss is the
@@ -34,8 +33,7 @@ slightly negative).
 **Loss 2** (``Pooled``, ALICE-FAIL): one witness per time bucket, learner roll-in states at t
 against the expert's states at t + 1. **Loss 3** (``PerState``, ALICE-Cov-FAIL): one witness per
 expert state, the learner's next states from s* against the next state under the expert's label
-a*, weighted by the density ratio r̂(s*). Both are ``Objective``s: a minibatch loss and the
-witnesses recomputed on all rows (held ``adversary_every`` updates); the training loop is
+a*, weighted by the density ratio r̂(s*). Both are ``Objective``s (a minibatch loss); the training loop is
 ``fail_fit.fit_fail``; the expert's embeddings and the on-policy score are ``fail_score``. In the composable style of ``alice.losses``, Loss 3 is ``cov`` applied to
 the per-state IPM (a weight per expert row times an inner per-row loss); neither can be a
 ``Loss(out, labels, w)`` callable because they need the rows' next states.
@@ -43,7 +41,7 @@ the per-state IPM (a weight per expert row times an inner per-row loss); neither
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
@@ -61,21 +59,20 @@ from alice_il.types import Trajectory
 # what the adversary sees: kernel inputs of next states, time buckets
 
 
-def kernel_next(nx: Next, kernel_input: str) -> np.ndarray:
-    """Kernel inputs (n, k, dz) of one-step next states: the simulator state or the observation."""
-    z = nx.states if kernel_input == "state" else nx.obs.reshape(*nx.obs.shape[:2], -1)
-    return z.astype(np.float32)
+def kernel_next(nx: Next) -> np.ndarray:
+    """Kernel inputs (n, k, dz) of one-step next states: their simulator states."""
+    return nx.states.astype(np.float32)
 
 
-def next_inputs(trajs: Sequence[Trajectory], kernel_input: str) -> tuple[np.ndarray, np.ndarray]:
+def next_inputs(trajs: Sequence[Trajectory]) -> tuple[np.ndarray, np.ndarray]:
     """Kernel inputs of the trajectories' next states (n, dz) and the step t of each transition."""
-    if kernel_input == "state":
-        z = np.concatenate([tr.states[1:] for tr in trajs])  # type: ignore[index]
-    else:
-        z = np.concatenate([tr.obs[1:].reshape(len(tr), -1) for tr in trajs])
+    z = np.concatenate([tr.states[1:] for tr in trajs])  # type: ignore[index]
     t = np.concatenate([np.arange(len(tr), dtype=np.int64) for tr in trajs])
     return z.astype(np.float32), t
 
+
+#: PPO clip c on the continuous actions' importance ratio π_θ / π_old.
+RATIO_CLIP = 0.2
 
 #: Iterative ALICE-FAIL's equal-width time buckets over the horizon (one MMD each), also those of
 #: the on-policy MMD² every FAIL iterate is scored by.
@@ -124,18 +121,6 @@ def gather(t: torch.Tensor | None, idx: torch.Tensor) -> torch.Tensor | None:
 def batch(rows: Rows, idx: torch.Tensor) -> Rows:
     """The minibatch of rows ``idx`` (S, B): every tensor field gathered per member."""
     return Rows(*(gather(v, idx) if isinstance(v, torch.Tensor) else v for v in rows))  # type: ignore[arg-type]
-
-
-def over_all_rows(rows: Rows, fn: Callable[[Rows], torch.Tensor], chunk: int = 4096) -> torch.Tensor:
-    """``fn`` on every row, (S, N, ...), in fixed-width chunks (no grad): row j's numbers do not
-    depend on how many rows there are."""
-    S, N = rows.x.shape[:2]
-    outs = []
-    with torch.no_grad():
-        for lo in range(0, N, chunk):
-            idx = torch.arange(lo, lo + chunk).clamp_max(N - 1).expand(S, -1)
-            outs.append(fn(batch(rows, idx)))
-    return torch.cat(outs, 1)[:, :N]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -189,7 +174,7 @@ def embed(out: torch.Tensor, b: Rows, fmap: FeatureMap, pcfg: PolicyConfig, spac
     return Embedding(phi, emb, None, ratio)
 
 
-def _payoff(e: Embedding, f: torch.Tensor, clip: float) -> torch.Tensor:
+def _payoff(e: Embedding, f: torch.Tensor) -> torch.Tensor:
     """(S, B) surrogate whose gradient is ∇⟨f, e(s)⟩ for fixed witnesses f (S, B, D) [or (S, B, K, D)].
 
     Discrete: Σ_a π(a|s) f(s'_a), exact; state–action: Σ_a π(a|s) Σ_a' π(a'|s'_a) f(s'_a, a'), exact,
@@ -204,7 +189,7 @@ def _payoff(e: Embedding, f: torch.Tensor, clip: float) -> torch.Tensor:
         S, B, A, D = e.phi.shape
         v = bmm(e.phi.reshape(S * B, A, D), f.reshape(S * B, D, 1)).reshape(S, B, A)  # f(s'_a)
         return (e.probs * v).sum(-1)
-    return _score_function(e, f, clip)
+    return _score_function(e, f)
 
 
 def loo_mean(phi: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
@@ -214,7 +199,7 @@ def loo_mean(phi: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return (tot - w.unsqueeze(-1) * phi) / (wt - w).clamp_min(1e-12).unsqueeze(-1)
 
 
-def _score_function(e: Embedding, f: torch.Tensor, clip: float) -> torch.Tensor:
+def _score_function(e: Embedding, f: torch.Tensor) -> torch.Tensor:
     """Surrogate whose gradient is the score-function estimate of ∇⟨f, e⟩ (S, B); f (S, B, D) or (S, B, K, D)."""
     assert e.ratio is not None
     w = e.ratio.detach()
@@ -227,60 +212,50 @@ def _score_function(e: Embedding, f: torch.Tensor, clip: float) -> torch.Tensor:
         adv = (f * (e.phi - loo_mean(e.phi, w))).sum(-1)  # f(s'_k) − LOO baseline
     adv = adv.detach()
     r = e.ratio
-    return torch.maximum(r * adv, r.clamp(1 - clip, 1 + clip) * adv).mean(-1)
+    return torch.maximum(r * adv, r.clamp(1 - RATIO_CLIP, 1 + RATIO_CLIP) * adv).mean(-1)
 
 
 def pooled_payoff(
     e: Embedding, g: torch.Tensor, valid: torch.Tensor, mu_e: torch.Tensor, has_e: torch.Tensor, objective: str,
-    clip: float, diff_groups: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """ALICE-FAIL payoff on a minibatch: one witness per time bucket.
 
     ``g`` (S, B) bucket of each row, ``valid`` (S, B) row mask, ``mu_e`` (S, G, D) the expert's exact
-    bucket embeddings, ``has_e`` (S, G) buckets with expert rows. Without ``diff_groups`` the witness of
-    row i is leave-one-out from the batch's other rows of its bucket; with it (S, G, D), those fixed
-    witnesses are used. Returns (per-row payoff (S, B) — minimise its masked mean —, the rows'
+    bucket embeddings, ``has_e`` (S, G) buckets with expert rows. The witness of row i is
+    leave-one-out from the batch's other rows of its bucket. Returns (per-row payoff (S, B) — minimise its masked mean —, the rows'
     mask, the per-row unbiased MMD² terms (S, B) for logging).
     """
     emb = e.emb
     onehot = torch.nn.functional.one_hot(g, mu_e.shape[1]).to(emb.dtype)  # (S, B, G)
     mu_row = bmm(onehot, mu_e)
     ok = valid * (onehot * has_e.unsqueeze(1).to(emb.dtype)).sum(-1)
-    if diff_groups is None:
-        oh = onehot * ok.unsqueeze(-1)
-        sums = bmm(oh.transpose(1, 2), emb)  # (S, G, D)
-        c_row = bmm(oh, oh.sum(1).unsqueeze(-1)).squeeze(-1)  # rows of the same bucket, incl. itself
-        loo = (bmm(oh, sums) - emb) / (c_row - 1).clamp_min(1).unsqueeze(-1)
-        ok = ok * (c_row > 1).to(emb.dtype)
-        diff = loo - mu_row
-    else:
-        diff = bmm(onehot, diff_groups)
+    oh = onehot * ok.unsqueeze(-1)
+    sums = bmm(oh.transpose(1, 2), emb)  # (S, G, D)
+    c_row = bmm(oh, oh.sum(1).unsqueeze(-1)).squeeze(-1)  # rows of the same bucket, incl. itself
+    loo = (bmm(oh, sums) - emb) / (c_row - 1).clamp_min(1).unsqueeze(-1)
+    ok = ok * (c_row > 1).to(emb.dtype)
+    diff = loo - mu_row
     mmd2_rows = (diff * (emb - mu_row)).sum(-1) * ok
     f = witness(diff, objective)
-    return _payoff(e, f, clip) * payoff_scale(objective), ok, mmd2_rows
+    return _payoff(e, f) * payoff_scale(objective), ok, mmd2_rows
 
 
-def per_state_payoff(e: Embedding, phi_target: torch.Tensor, objective: str, clip: float,
-                     diff_rows: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def per_state_payoff(e: Embedding, phi_target: torch.Tensor, objective: str) -> tuple[torch.Tensor, torch.Tensor]:
     """ALICE-Cov-FAIL's inner loss ℓ_ipm per expert state: learner next states vs the one under a*.
 
     ``phi_target`` (S, B, D) = φ(s'(s*, a*)). Discrete: witness f_i = e_i − φ*_i (exact). Continuous:
-    leave-one-out over the K samples. ``diff_rows`` (S, B, D): e_i − φ*_i recomputed on all rows and
-    held for K updates (adversary_every > 1).
-    Returns (per-row payoff (S, B), per-row divergence value: MMD² or MMD per state).
+    leave-one-out over the K samples. Returns (per-row payoff (S, B), per-row divergence value: MMD² or MMD per state).
     """
     emb = e.emb
     value = ((emb - phi_target) ** 2).sum(-1)
     if objective == "mmd":
         value = value.sqrt()
-    if diff_rows is not None:
-        f = witness(diff_rows, objective)
-    elif e.probs is not None:
+    if e.probs is not None:
         f = witness(emb - phi_target, objective)
     else:
         assert e.ratio is not None
         f = witness(loo_mean(e.phi, e.ratio.detach()) - phi_target.unsqueeze(-2), objective)
-    return _payoff(e, f, clip) * payoff_scale(objective), value
+    return _payoff(e, f) * payoff_scale(objective), value
 
 
 # ----------------------------------------------------------------------------------------------
@@ -288,22 +263,16 @@ def per_state_payoff(e: Embedding, phi_target: torch.Tensor, objective: str, cli
 
 
 class Objective(Protocol):
-    """A FAIL loss on rows: the feature map, a minibatch loss and the all-rows witnesses."""
+    """A FAIL loss on rows: the feature map and a minibatch loss."""
 
     @property
     def fmap(self) -> FeatureMap:
         """The adversary's features of next states."""
         ...
 
-    def minibatch(self, e: Embedding, b: Rows, valid: torch.Tensor, idx: torch.Tensor,
-                  held: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def minibatch(self, e: Embedding, b: Rows, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Per member (S,): the loss to minimise and the divergence estimate it reports, on minibatch
-        ``b`` (rows ``idx`` of the full rows, ``valid`` mask); ``held``: witnesses from ``held_witness``."""
-        ...
-
-    def held_witness(self, emb: torch.Tensor, rows: Rows) -> torch.Tensor:
-        """The embedding differences the adversary is recomputed from, given the learner's
-        embedding ``emb`` (S, N, D) of every row (held for ``adversary_every`` updates)."""
+        ``b`` (``valid`` mask)."""
         ...
 
 
@@ -316,25 +285,12 @@ class Pooled:
     mu_e: torch.Tensor
     has_e: torch.Tensor
     objective: str = "mmd2"
-    clip: float = 0.2
 
-    def minibatch(self, e: Embedding, b: Rows, valid: torch.Tensor, idx: torch.Tensor,
-                  held: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def minibatch(self, e: Embedding, b: Rows, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         assert b.g is not None
-        pay, ok, mmd2_rows = pooled_payoff(e, b.g, valid, self.mu_e, self.has_e, self.objective, self.clip, held)
+        pay, ok, mmd2_rows = pooled_payoff(e, b.g, valid, self.mu_e, self.has_e, self.objective)
         denom = ok.sum(1).clamp_min(1)
         return (pay * ok).sum(1) / denom, mmd2_rows.sum(1) / denom
-
-    def held_witness(self, emb: torch.Tensor, rows: Rows) -> torch.Tensor:
-        """Per bucket (S, G, D): μ_L,b − μ_E,b over all valid rows."""
-        assert rows.g is not None
-        S, N = emb.shape[:2]
-        G, D = self.mu_e.shape[1:]
-        valid = (torch.arange(N)[None] < torch.from_numpy(rows.n)[:, None]).float()
-        gi = rows.g.unsqueeze(-1).expand(S, N, D)
-        sums = torch.zeros(S, G, D).scatter_add_(1, gi, emb * valid.unsqueeze(-1))
-        cnt = torch.zeros(S, G).scatter_add_(1, rows.g, valid)
-        return sums / cnt.clamp_min(1).unsqueeze(-1) - self.mu_e
 
 
 @dataclass(frozen=True)
@@ -344,29 +300,10 @@ class PerState:
 
     fmap: FeatureMap
     objective: str = "mmd"
-    clip: float = 0.2
 
-    def minibatch(self, e: Embedding, b: Rows, valid: torch.Tensor, idx: torch.Tensor,
-                  held: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def minibatch(self, e: Embedding, b: Rows, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         assert b.target is not None and b.w is not None
-        d_rows = None if held is None else held[torch.arange(len(idx))[:, None], idx]
-        pay, value = per_state_payoff(e, self.fmap(b.target), self.objective, self.clip, d_rows)
+        pay, value = per_state_payoff(e, self.fmap(b.target), self.objective)
         wv = b.w * valid
         denom = wv.sum(1).clamp_min(1e-12)
         return (pay * wv).sum(1) / denom, (value * wv).sum(1) / denom
-
-    def held_witness(self, emb: torch.Tensor, rows: Rows) -> torch.Tensor:
-        """Per state (S, N, D): e_i − φ(s'(s*_i, a*_i))."""
-        return emb - over_all_rows(rows, self._target_features)
-
-    def _target_features(self, b: Rows) -> torch.Tensor:
-        assert b.target is not None
-        return self.fmap(b.target)
-
-
-def approx_kl(ratio: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Per member, the mean over valid rows and K samples (drawn from π_old) of (ρ − 1) − log ρ,
-    an unbiased non-negative estimate of KL(π_old ‖ π_θ); ratio (S, B, K), valid (S, B) -> (S,)."""
-    r = ratio.detach().clamp_min(1e-12)
-    k = ((r - 1) - torch.log(r)).mean(-1)
-    return (k * valid).sum(1) / valid.sum(1).clamp_min(1)

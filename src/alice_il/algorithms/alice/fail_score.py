@@ -23,10 +23,10 @@ def _group_means(phi: torch.Tensor, g: np.ndarray, n_groups: int) -> tuple[torch
     return sums / cnt.clamp_min(1).unsqueeze(-1), cnt
 
 
-def next_pairs(trajs: Sequence[Trajectory], kernel_input: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def next_pairs(trajs: Sequence[Trajectory]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The expert's consecutive (next state, next action) pairs: kernel inputs of s*_{t+1} (n, dz), the
     label a*_{t+1} (the expert's intended action there) and t, for every t with a label at t + 1."""
-    z, t = next_inputs(trajs, kernel_input)
+    z, t = next_inputs(trajs)
     last = np.cumsum([len(tr) for tr in trajs]) - 1  # transition into the final state: no next action
     keep = np.ones(len(t), dtype=bool)
     keep[last] = False
@@ -54,21 +54,21 @@ def expert_embeddings(fmap: FeatureMap, expert_z: Sequence[np.ndarray], expert_t
 
 
 def onpolicy_mmd2(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], joint_e: torch.Tensor, horizon: int,
-                  n_buckets: int, kernel_input: str) -> float:
+                  n_buckets: int) -> float:
     """Joint (time bucket, state) MMD² between a policy's own roll-out transitions and the demos:
     Σ_b ‖p_L(b) μ_L,b − p_E(b) μ_E,b‖² with p(b) the share of each sample's states in bucket b (a
     roll-out that fails early is far from demonstrations that do not). No reward, no expert."""
-    phi, g = _rollout_features(fmap, s, trajs, horizon, n_buckets, kernel_input)
+    phi, g = _rollout_features(fmap, s, trajs, horizon, n_buckets)
     return _joint_mmd2(phi, g, joint_e, n_buckets)
 
 
 def onpolicy_mmd2_bootstrap(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], joint_e: torch.Tensor,
-                            horizon: int, n_buckets: int, kernel_input: str, rng: np.random.Generator,
+                            horizon: int, n_buckets: int, rng: np.random.Generator,
                             n_boot: int) -> tuple[float, np.ndarray]:
     """``onpolicy_mmd2`` and the same MMD² on ``n_boot`` resamples (with replacement) of the roll-out
     episodes — its sampling spread (n_boot,) — from one pass of the feature map. The joint embedding
     of a resample is its episodes' bucket sums over its number of transitions, as in the point estimate."""
-    phi, g = _rollout_features(fmap, s, trajs, horizon, n_buckets, kernel_input)
+    phi, g = _rollout_features(fmap, s, trajs, horizon, n_buckets)
     n_ep, dim = len(trajs), phi.shape[-1]
     episode = np.repeat(np.arange(n_ep), [len(tr) for tr in trajs])
     cell = torch.from_numpy(episode * n_buckets + g)
@@ -81,10 +81,10 @@ def onpolicy_mmd2_bootstrap(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory
     return _joint_mmd2(phi, g, joint_e, n_buckets), boot
 
 
-def _rollout_features(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], horizon: int, n_buckets: int,
-                      kernel_input: str) -> tuple[torch.Tensor, np.ndarray]:
+def _rollout_features(fmap: FeatureMap, s: int, trajs: Sequence[Trajectory], horizon: int,
+                      n_buckets: int) -> tuple[torch.Tensor, np.ndarray]:
     """Member ``s``'s features of the roll-outs' next states (n, D) and each transition's time bucket (n,)."""
-    z, t = next_inputs(trajs, kernel_input)
+    z, t = next_inputs(trajs)
     return fmap(torch.from_numpy(z).expand(len(fmap.mean), -1, -1))[s], bucket(t, horizon, n_buckets)
 
 

@@ -29,13 +29,16 @@ from alice_il.policies.nonstationary import TimeIndexedPolicy
 from alice_il.types import Trajectory, flatten
 
 if TYPE_CHECKING:
-    from alice_il.algorithms.alice.alice_fail import FAILConfig
+    from alice_il.algorithms.alice.alice_fail import FailSettings
 
 #: Said when an env without a simulator state is refused.
 NO_STATE_HINT = "bc, bc-h, dagger and alice-cov with --param ratio_on=obs run on any env"
 
 #: Resamples of an iterate's roll-out episodes behind the guarded selection's test.
 BOOTSTRAP = 1000
+
+#: ``mmd-guarded``: the share of bootstrap resamples in which an iterate must beat the start.
+GUARD_LEVEL = 0.95
 
 
 @dataclass
@@ -64,13 +67,13 @@ class SeedState:
         return np.concatenate(self.data[key])
 
 
-def setup(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FAILConfig, seeds: Sequence[int],
+def setup(demo_sets: Sequence[list[Trajectory]], env_id: str, space: Space, cfg: FailSettings, seeds: Sequence[int],
           start: Sequence[LearnerPolicy], env_kwargs: dict[str, Any] | None,
           stream: int) -> tuple[int, FeatureMap, list[SeedState]]:
     """What every FAIL loss computes first: the horizon, the per-seed feature map fitted on the
     expert's next states, and the seeds' states (``stream``: which "fail-minibatch" stream they draw from)."""
     horizon = max(len(tr) for trajs in demo_sets for tr in trajs)
-    ez = [next_inputs(trajs, cfg.kernel_input) for trajs in demo_sets]
+    ez = [next_inputs(trajs) for trajs in demo_sets]
     fmap = make_feature_map([z for z, _ in ez], seeds, kind="rff", n_features=cfg.n_features,
                             bandwidth=cfg.bandwidth, standardize=True)
     members = [SeedState(m, s, p, OneStep(env_id, dict(env_kwargs or {}), cache=space.discrete),
@@ -143,7 +146,7 @@ class RollIns:
         return pol, info
 
 
-def bc_start(task: TrainInputs, cfg: FAILConfig, algo: str) -> tuple[list[LearnerPolicy], list[LearnerPolicy] | None]:
+def bc_start(task: TrainInputs, cfg: FailSettings, algo: str) -> tuple[list[LearnerPolicy], list[LearnerPolicy] | None]:
     """Checks, and the BC start. FAIL needs π(a|s): for continuous actions the start is the library's
     BC (MSE head) given a Gaussian head with its mean (``gaussian_head``; the BC policies are
     returned too, else None); for discrete actions the library's BC itself."""
@@ -198,16 +201,16 @@ def gaussian_head(p: LearnerPolicy, trajs: list[Trajectory], pcfg: PolicyConfig)
     return LearnerPolicy(pcfg, p.space, p.mean, p.std, model, dict(p.info))
 
 
-def select(algo: str, cfg: FAILConfig, iterates: list[list[LearnerPolicy]], members: Sequence[SeedState], runs: Sequence[Run],
+def select(algo: str, cfg: FailSettings, iterates: list[list[LearnerPolicy]], members: Sequence[SeedState], runs: Sequence[Run],
            fmap: FeatureMap, extra: Sequence[dict[str, Any]]) -> tuple[list[LearnerPolicy], list[dict[str, Any]]]:
-    """Per member, the iterate chosen by the selection rule (``FAILConfig.selection``), with the
+    """Per member, the iterate chosen by the selection rule (``FailSettings.selection``), with the
     logged evidence of every iterate (``iterate_p_below_start``: the share of bootstrap resamples
     whose MMD² is below the start's, the guarded rule's test)."""
     rule = cfg.selection_rule(members[0].start.space)
     out, infos = [], []
     for mem, run, ext in zip(members, runs, extra):
         p_below = [float(np.mean(b < mem.boot[0])) for b in mem.boot]
-        c = choose_iterate(mem.onp, p_below, rule, cfg.guard_level)
+        c = choose_iterate(mem.onp, p_below, rule, GUARD_LEVEL)
         info = {
             "expert_queries": 0, "variant": "iterative", "selection": rule, "selected_iterate": c,
             "mmd2": float(mem.onp[c]), "iterate_mmd2": [float(x) for x in mem.onp],
@@ -233,18 +236,13 @@ def choose_iterate(onp: Sequence[float], p_below: Sequence[float], rule: str, le
     return select_iterate([x if ok else np.nan for x, ok in zip(onp, allowed)], "lowest")
 
 
-def run_fail(task: TrainInputs, cfg: FAILConfig, algo: str,
+def run_fail(task: TrainInputs, cfg: FailSettings, algo: str,
              schedule: Callable[[TrainInputs, list[LearnerPolicy]], TrainResult]) -> TrainResult:
     """The BC start, then ``schedule`` (the loss on its schedule, from the given start) on all seeds
-    at once — or one seed at a time with ``target_kl``, whose stop and redraw decisions act on the
-    whole batch (everything else is per seed: per-seed minibatches of a fixed width, simulators and
-    forwards wherever rows are padded, so a seed's numbers do not depend on the others)."""
+    at once (per-seed minibatches of a fixed width, simulators and forwards wherever rows are
+    padded, so a seed's numbers do not depend on the others)."""
     start, bc = bc_start(task, cfg, algo)
-    if cfg.target_kl > 0:
-        parts = [schedule(replace(task, members=(task.members[m],)), [start[m]]) for m in range(len(start))]
-        res = TrainResult([tm for r in parts for tm in r.members], [h for r in parts for h in r.history])
-    else:
-        res = schedule(task, start)
+    res = schedule(task, start)
     if bc is not None:
         kept_as_bc(res, bc)
     return res

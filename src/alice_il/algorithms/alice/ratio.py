@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -28,25 +28,19 @@ RATIO_ON = ("state", "obs")
 
 
 @dataclass(frozen=True)
-class CovConfig:
-    """Density-ratio and weighting settings shared by the iterative and forward variants."""
+class RatioConfig:
+    """The density ratio's settings (ALICE-Cov-FAIL's; ``CovConfig`` adds its input and normalisation)."""
 
     alpha: float = 1.0
     """Tempering exponent: weights ∝ r̂**alpha (0 = BC, 1 = the full correction)."""
     ratio: str = "logistic"
     """Ratio estimator: logistic (on degree-2 polynomial features) | mlp | rulsif (``alice_il.density``)."""
-    ratio_on: str = "state"
-    """Ratio input: "state" (simulator state, the default) or "obs" (learner's masked observation:
-    a weight that is a function of the policy's input cannot change its best action there)."""
     clip: float | None = 20.0
     """Cap on max(w) / mean(w) (``density.weights``); None = no clipping."""
-    self_normalize: bool = True
-    """Rescale each fit's weights to mean 1 over the member's expert rows."""
 
     def check(self) -> None:
-        from alice_il.types import check_choice, check_range
+        from alice_il.types import check_range
 
-        check_choice("ratio_on", self.ratio_on, RATIO_ON)
         check_range("alpha", self.alpha, 0, None)
         if self.clip is not None:
             check_range("clip", self.clip, 1, None, fix="it is relative to the mean weight (or None: no clipping)")
@@ -58,6 +52,40 @@ class CovConfig:
         if self.ratio == "logistic":
             return {"features": "poly2"}
         return {"seed": int(seed)} if self.ratio == "mlp" else {}
+
+
+@dataclass(frozen=True)
+class CovConfig(RatioConfig):
+    """Density-ratio and weighting settings shared by ALICE-Cov's iterative and forward variants."""
+
+    ratio_on: str = "state"
+    """Ratio input: "state" (simulator state, the default) or "obs" (learner's masked observation:
+    a weight that is a function of the policy's input cannot change its best action there)."""
+    self_normalize: bool = True
+    """Rescale each fit's weights to mean 1 over the member's expert rows."""
+
+    def check(self) -> None:
+        from alice_il.types import check_choice
+
+        check_choice("ratio_on", self.ratio_on, RATIO_ON)
+        RatioConfig.check(self)
+
+
+class RatioSettings(Protocol):
+    """What the ratio functions read of a config (``CovConfig``, or ALICE-Cov-FAIL's, whose ratio is
+    always on simulator states and self-normalised)."""
+
+    @property
+    def alpha(self) -> float: ...
+    @property
+    def ratio(self) -> str: ...
+    @property
+    def clip(self) -> float | None: ...
+    @property
+    def ratio_on(self) -> str: ...
+    @property
+    def self_normalize(self) -> bool: ...
+    def estimator_options(self, seed: int) -> dict[str, Any]: ...
 
 
 @dataclass
@@ -90,7 +118,7 @@ def expert_rows(
 
 
 def ratio_inputs(
-    obs: np.ndarray, states: np.ndarray | None, t: np.ndarray, cfg: CovConfig, pcfg: PolicyConfig, space: Space,
+    obs: np.ndarray, states: np.ndarray | None, t: np.ndarray, cfg: RatioSettings, pcfg: PolicyConfig, space: Space,
     *, time_horizon: int | None = None,
 ) -> np.ndarray:
     """Rows (n, d) the ratio is fitted on: state or masked observation, plus t / T if asked."""
@@ -118,7 +146,7 @@ def trajectory_rows(trajs: Sequence[Trajectory]) -> tuple[np.ndarray, np.ndarray
 
 
 def cov_weights(
-    learner_x: np.ndarray, expert_x: np.ndarray, cfg: CovConfig, seed: int
+    learner_x: np.ndarray, expert_x: np.ndarray, cfg: RatioSettings, seed: int
 ) -> tuple[np.ndarray, np.ndarray, WeightStats]:
     """Fit r̂ = d_learner / d_expert on the two samples; return (weights on ``expert_x``, raw
     ratio values there, weight statistics incl. ESS)."""
