@@ -177,27 +177,128 @@ def iqm(x: Any) -> float:
     return float(stats.trim_mean(a, 0.25)) if len(a) else math.nan
 
 
+def _tasks(tasks: Sequence[Any]) -> list[np.ndarray]:
+    """The tasks' finite values, tasks without any left out."""
+    parts = [finite(t) for t in tasks]
+    return [a for a in parts if len(a)]
+
+
+def stratified_resamples(tasks: Sequence[Any], n_resamples: int = N_RESAMPLES,
+                         rng: np.random.Generator | None = None) -> list[np.ndarray]:
+    """Per task (its finite values; tasks without any left out), an (R, n_task) array of its runs
+    (seeds) resampled with replacement within the task, ``R = n_resamples``."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    return [a[rng.integers(len(a), size=(n_resamples, len(a)))] for a in _tasks(tasks)]
+
+
 def stratified_bootstrap(tasks: Sequence[Any], statistic: Callable[[np.ndarray], np.ndarray],
                          n_resamples: int = N_RESAMPLES, seed: int = 0) -> np.ndarray:
     """``statistic`` (of an (R, N) array of pooled runs, along axis 1) on ``n_resamples`` stratified
     resamples: each task's runs (seeds) resampled with replacement within the task, then pooled."""
-    rng = np.random.default_rng(seed)
-    parts = []
-    for t in tasks:
-        a = finite(t)
-        if len(a):
-            parts.append(a[rng.integers(len(a), size=(n_resamples, len(a)))])
-    return statistic(np.concatenate(parts, axis=1))
+    return statistic(np.concatenate(stratified_resamples(tasks, n_resamples, np.random.default_rng(seed)), axis=1))
+
+
+# Aggregates as rliable's ``metrics`` define them, of per-task arrays of runs along the last axis
+# (1-D: the point estimate; (R, n_task): R bootstrap resamples at once).
+
+
+def _iqm_of(parts: list[np.ndarray]) -> Any:
+    return stats.trim_mean(np.concatenate(parts, axis=-1), 0.25, axis=-1)
+
+
+def _mean_of(parts: list[np.ndarray]) -> Any:
+    return np.mean([p.mean(-1) for p in parts], axis=0)
+
+
+def _median_of(parts: list[np.ndarray]) -> Any:
+    return np.median([p.mean(-1) for p in parts], axis=0)
+
+
+def _gap_of(parts: list[np.ndarray]) -> Any:
+    return np.maximum(1.0 - np.concatenate(parts, axis=-1), 0.0).mean(-1)
+
+
+AGGREGATES: dict[str, Callable[[list[np.ndarray]], Any]] = {
+    "IQM": _iqm_of, "mean": _mean_of, "median": _median_of, "optimality gap": _gap_of}
+"""The aggregates over tasks × runs, as rliable (Agarwal et al., 2021) defines them: ``IQM`` of the
+pooled runs (``trim_mean(x, 0.25)``), ``mean`` and ``median`` of the per-task means, ``optimality
+gap`` = the mean over the pooled runs of max(1 − x, 0) (γ = 1: the expert of normalised scores)."""
+
+
+def percentile_ci(boots: np.ndarray, level: float = LEVEL) -> CI:
+    """The percentile interval of bootstrap values: their (1 − level)/2 and (1 + level)/2 quantiles."""
+    a = (1 - level) / 2
+    return CI(float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a)), "strat")
+
+
+def _aggregate_fn(name: str) -> Callable[[list[np.ndarray]], Any]:
+    if name not in AGGREGATES:
+        raise ValueError(f"aggregate {name!r} is unknown: use one of {', '.join(AGGREGATES)}")
+    return AGGREGATES[name]
+
+
+def aggregate(tasks: Sequence[Any], name: str = "IQM") -> float:
+    """An aggregate over tasks (``AGGREGATES[name]``; per task its runs, e.g. seeds); NaN without a finite value."""
+    f, parts = _aggregate_fn(name), _tasks(tasks)
+    return float(f(parts)) if parts else math.nan
+
+
+def aggregate_ci(tasks: Sequence[Any], name: str = "IQM", level: float = LEVEL, seed: int = 0) -> tuple[float, CI]:
+    """``aggregate`` and its 95% stratified percentile bootstrap CI (rliable's
+    ``get_interval_estimates``: runs resampled within each task). No interval without a finite value."""
+    f, parts = _aggregate_fn(name), _tasks(tasks)
+    if not parts:
+        return math.nan, CI(math.nan, math.nan, "—")
+    boots = f(stratified_resamples(parts, N_RESAMPLES, np.random.default_rng(seed)))
+    return float(f(parts)), percentile_ci(boots, level)
 
 
 def iqm_ci(tasks: Sequence[Any], level: float = LEVEL, seed: int = 0) -> tuple[float, CI]:
     """IQM of the runs pooled over tasks and its stratified percentile bootstrap CI."""
-    pooled = np.concatenate([finite(t) for t in tasks]) if tasks else np.array([])
-    if not len(pooled):
+    return aggregate_ci(tasks, "IQM", level, seed)
+
+
+def optimality_gap(x: Any, gamma: float = 1.0) -> float:
+    """rliable's optimality gap of runs (normalised scores): the mean of max(γ − x, 0); NaN without a finite value."""
+    a = finite(x)
+    return float(np.maximum(gamma - a, 0.0).mean()) if len(a) else math.nan
+
+
+def _p_greater(x: np.ndarray, y: np.ndarray) -> Any:
+    """P(X > Y) + ½ P(X = Y) over all pairs (the Mann–Whitney U of x over n·m), along the last axes."""
+    gt = (x[..., :, None] > y[..., None, :]).mean((-2, -1))
+    return gt + 0.5 * (x[..., :, None] == y[..., None, :]).mean((-2, -1))
+
+
+def _pairs(x_tasks: Sequence[Any], y_tasks: Sequence[Any]) -> list[tuple[np.ndarray, np.ndarray]]:
+    if len(x_tasks) != len(y_tasks):
+        raise ValueError(f"x_tasks has {len(x_tasks)} tasks and y_tasks {len(y_tasks)}: "
+                         "pass the two algorithms' runs on the same tasks, in the same order")
+    pairs = [(finite(x), finite(y)) for x, y in zip(x_tasks, y_tasks)]
+    return [(x, y) for x, y in pairs if len(x) and len(y)]
+
+
+def probability_of_improvement(x_tasks: Sequence[Any], y_tasks: Sequence[Any]) -> float:
+    """rliable's average probability of improvement of X over Y: per task P(X > Y), the Mann–Whitney
+    U statistic of X's runs against Y's over n·m (ties count ½), averaged over the tasks (those
+    where both have a finite value; NaN if none)."""
+    pairs = _pairs(x_tasks, y_tasks)
+    return float(np.mean([_p_greater(x, y) for x, y in pairs])) if pairs else math.nan
+
+
+def probability_of_improvement_ci(x_tasks: Sequence[Any], y_tasks: Sequence[Any], level: float = LEVEL,
+                                  seed: int = 0) -> tuple[float, CI]:
+    """``probability_of_improvement`` and its 95% stratified percentile bootstrap CI, X's and Y's runs
+    resampled independently within each task (rliable's ``StratifiedIndependentBootstrap``)."""
+    pairs = _pairs(x_tasks, y_tasks)
+    if not pairs:
         return math.nan, CI(math.nan, math.nan, "—")
-    boots = stratified_bootstrap(tasks, lambda x: stats.trim_mean(x, 0.25, axis=1), seed=seed)
-    a = (1 - level) / 2
-    return iqm(pooled), CI(float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a)), "strat")
+    rng = np.random.default_rng(seed)
+    boots = np.zeros(N_RESAMPLES)
+    for x, y in pairs:
+        xs, ys = (a[rng.integers(len(a), size=(N_RESAMPLES, len(a)))] for a in (x, y))
+        boots += _p_greater(xs, ys)
+    return probability_of_improvement(x_tasks, y_tasks), percentile_ci(boots / len(pairs), level)
 
 
 def performance_profile(tasks: Sequence[Any], taus: np.ndarray, seed: int = 0,
