@@ -11,7 +11,7 @@ $(BIN)/alice-il: pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev,ray,minari]'
+	$(BIN)/python -m pip install -q -e '.[dev,ray,minari,rliable]'
 	touch $(BIN)/alice-il
 
 setup: $(BIN)/alice-il

@@ -1,5 +1,5 @@
-"""The ranked leaderboard: IQM over tasks with its stratified interval, gap closed per regime,
-paired wins against BC; and `alice-il leaderboard` over the shipped rows plus the store's."""
+"""The ranked leaderboard: IQM over tasks with its stratified interval, rliable's optimality gap and
+probability of improvement over BC, gap closed per regime, paired wins against BC; and `alice-il leaderboard` over the shipped rows plus the store's."""
 
 from __future__ import annotations
 
@@ -40,6 +40,19 @@ def test_the_ranking_orders_by_iqm_and_reads_gap_closed_and_wins_right() -> None
     assert cells["`dagger`"][gap] == "1.00 (2)"
     assert cells["`mine:algo`"][vs] == "2 / 0 / 2" and cells["`bc`"][vs] == "—"
     assert cells["`dagger`"][head.index("expert queries per seed")] == "1000"
+
+
+def test_the_ranking_gives_rliables_optimality_gap_and_probability_of_improvement_over_bc() -> None:
+    rows = _rows()
+    lines = ranked(rows)
+    head = next(line for line in lines if line.startswith("| rank")).split(" | ")
+    cells = {line.split(" | ")[1]: line.split(" | ") for line in lines if line.startswith("| ") and "rank" not in line}
+    gap, poi = head.index("optimality gap [95% CI]"), head.index("P(improvement vs BC) [95% CI]")
+    bc = np.array([r["normalized_score"] for r in rows if r["algo"] == "bc"])
+    assert cells["`bc`"][gap].startswith(f"{np.maximum(1 - bc, 0).mean():.3f} [")
+    # every DAgger run beats every BC run on both tasks (means 25 and 85 apart, noise 1): P = 1, CI [1, 1]
+    assert cells["`dagger`"][poi] == "1.00 [1.00, 1.00]" and cells["`bc`"][poi] == "—"
+    assert "P(improvement vs BC), the probability that a run of the method beats a run of BC" in lines[0]
 
 
 def test_the_leaderboard_command_joins_shipped_and_stored_rows(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

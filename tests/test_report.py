@@ -194,7 +194,19 @@ def test_few_seeds_are_warned_about_and_every_caption_names_its_method() -> None
     assert all(r[5] == "BCa" for r in table_rows(md, "## Results per configuration"))
     assert "BCa bootstrap of the mean over seeds (scipy.stats.bootstrap, 10,000 resamples)" in md
     comp = table_rows(md, "## Paired comparison against BC")
-    assert comp[0][3] == "dagger" and comp[0][5] == "BCa" and comp[0][8] == "1.00"  # P(improvement): 6 of 6 seeds
+    assert comp[0][3] == "dagger" and comp[0][5] == "BCa" and comp[0][8] == "1.00"  # wins vs BC: 6 of 6 seeds
+
+
+def test_the_per_seed_win_fraction_is_called_wins_vs_bc_not_a_probability_of_improvement() -> None:
+    """A reader who knows rliable read the paired table's "P(improvement)" as Agarwal et al.'s
+    probability of improvement; it is the fraction of common seeds won, so it is named for that."""
+    rows = [mk("bc", s, 200.0 + s) for s in range(6)] + [mk("dagger", s, 200.0 + s + (1 if s < 4 else -1))
+                                                          for s in range(6)]
+    md = report.markdown(rows, "wins")
+    section = md.split("## Paired comparison against BC", 1)[1].split("\n## ", 1)[0]
+    head = next(ln for ln in section.splitlines() if ln.startswith("| env"))
+    assert "| wins vs BC |" in head and "P(improvement" not in section.replace("not the probability of improvement", "")
+    assert table_rows(md, "## Paired comparison against BC")[0][8] == f"{4 / 6:.2f}"  # 4 of the 6 seeds
 
 
 # -- gap closed --------------------------------------------------------------------------------------
@@ -290,8 +302,32 @@ def test_iqm_and_performance_profile_on_known_values(tmp_path: Path) -> None:
     pooled = np.array(TASK_SCORES["default"] + TASK_SCORES["cartpole/goldilocks"])
     assert agg[0][3] == f"{stats.trim_mean(pooled, 0.25):.3f}" and agg[0][5] == f"{pooled.mean():.3f}"
     assert "stratified percentile bootstrap" in md
+    assert agg[0][6] == f"{np.maximum(1 - pooled, 0).mean():.3f}" and agg[0][8:] == ["—", "—"]  # BC against itself
+    assert "exceed 1" not in md
     paths = report.plot(rows, tmp_path)
     assert (tmp_path / "profile.png") in paths and (tmp_path / "profile.png").stat().st_size > 1000
+
+
+def test_the_aggregates_give_the_optimality_gap_and_the_probability_of_improvement_over_bc() -> None:
+    """Agarwal et al.'s two other aggregates beside the IQM: the optimality gap (a score above 1
+    counts as 0) and P(improvement vs BC), every run against every run of BC on each task."""
+    bc = {"default": [0.2, 0.4, 0.6, 0.8, 1.0], "cartpole/goldilocks": [0.1, 0.2, 0.3, 0.4, 0.5]}
+    mine = {"default": [0.5, 0.7, 0.9, 1.1, 1.05], "cartpole/goldilocks": [0.0, 0.1, 0.2, 0.3, 0.4]}
+    rows = []
+    for preset in bc:
+        kw: dict[str, Any] = {} if preset == "default" else {"preset": preset, "noise": 0.3, "hide": (1,)}
+        for s in range(5):
+            rows += [mk("bc", s, 100.0, ns=bc[preset][s], **kw), mk("dagger", s, 100.0, ns=mine[preset][s], **kw)]
+    md = report.markdown(rows, "agg")
+    agg = {r[0]: r for r in table_rows(md, "## Aggregates over 2 tasks")}
+    runs = np.array(mine["default"] + mine["cartpole/goldilocks"])
+    assert agg["dagger"][6] == f"{np.maximum(1 - runs, 0).mean():.3f}"  # 1.1 and 1.05 count 0, not −0.1, −0.05
+    # P(mine > bc) over each task's 25 pairs: 19/25 on the first; (6 + 4 ties × ½)/25 on the second; mean 0.54
+    assert agg["dagger"][8] == "0.54" and agg["bc"][8] == "—"
+    lo, hi = (float(v) for v in agg["dagger"][9].strip("[] ⚠").split(","))
+    assert lo < 0.54 < hi
+    assert "2 of 20 normalised scores exceed 1 (largest 1.100): the expert and random reference returns come from " \
+           "a separate evaluation sample" in md
 
 
 # -- learning curves ---------------------------------------------------------------------------------

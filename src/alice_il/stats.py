@@ -123,15 +123,15 @@ def bootstrap_ci(x: Any, n_boot: int = N_RESAMPLES, seed: int = 0, level: float 
 
 
 def paired(a: dict[int, float], b: dict[int, float]) -> dict[str, Any] | None:
-    """a − b on the seeds both have: mean difference, its 95% CI (``interval``), and the fraction of
-    seeds on which a is higher (ties count ½). None below two common seeds."""
+    """a − b on the seeds both have: mean difference, its 95% CI (``interval``), and ``wins``, the
+    fraction of seeds on which a is higher (ties count ½). None below two common seeds."""
     common = sorted(set(a) & set(b))
     if len(common) < 2:
         return None
     d = np.array([a[s] - b[s] for s in common], dtype=np.float64)
     c = interval(d)
     return {"n": len(common), "diff": float(d.mean()), "lo": c.lo, "hi": c.hi, "method": c.method,
-            "p_better": float(np.mean(d > 0) + 0.5 * np.mean(d == 0))}
+            "wins": float(np.mean(d > 0) + 0.5 * np.mean(d == 0))}
 
 
 def gap_closed(algo: dict[int, float], bc: dict[int, float], dagger: dict[int, float],

@@ -2,7 +2,8 @@
 
 One line per method (an algorithm with its params; the anchors, expert and random, left out),
 ranked by the interquartile mean of the normalised score over every task × seed, with the 95%
-stratified-bootstrap interval rliable uses (seeds resampled within each task). Beside it, per
+stratified-bootstrap interval rliable uses (seeds resampled within each task), and, as rliable
+defines them, the optimality gap and the probability of improvement over BC. Beside them, per
 regime of the presets, the mean gap closed between BC and the reference DAgger (tasks that have
 both), the tasks where the method is above / below BC with a paired 95% interval excluding 0
 (same seeds and demonstrations), the expert queries its training used per seed, and its mean
@@ -29,11 +30,12 @@ def _regime(g: Group) -> str:
 
 
 def _task_stats(an: Analysis) -> dict[str, dict[str, Any]]:
-    """Per method label: its per-task scores, gaps closed by regime, wins and losses against BC,
-    expert queries and wall times."""
+    """Per method label: its per-task scores (and BC's beside them, on the tasks BC has), gaps closed
+    by regime, wins and losses against BC, expert queries and wall times."""
     by_task, labels = an.tasks()
     out: dict[str, dict[str, Any]] = defaultdict(lambda: {"scores": [], "gaps": defaultdict(list), "wins": 0,
-                                                          "losses": 0, "paired": 0, "queries": [], "wall": []})
+                                                          "losses": 0, "paired": 0, "queries": [], "wall": [],
+                                                          "mine": [], "bc": []})
     for scope in by_task.values():
         base = an.baseline(scope)
         ref, _ = an.reference(scope)
@@ -45,6 +47,8 @@ def _task_stats(an: Analysis) -> dict[str, dict[str, Any]]:
             s["queries"] += list(g.vals("expert_queries"))
             s["wall"] += list(g.vals("wall_s"))
             if base is not None and g is not base:
+                s["mine"].append(g.vals("normalized_score"))
+                s["bc"].append(base.vals("normalized_score"))
                 d = stats.paired(g.by_seed("return_mean"), base.by_seed("return_mean"))
                 if d is not None and d["method"] != "—":
                     s["paired"] += 1
@@ -69,7 +73,8 @@ def ranked(rows: list[dict[str, Any]]) -> list[str]:
         lines.append((m, label, s, c))
     lines.sort(key=lambda x: (-x[0] if np.isfinite(x[0]) else np.inf, algo_order(x[1])))
     regimes = [r for r in REGIMES if any(s["gaps"].get(r) for _, _, s, _ in lines)]
-    head = ["rank", "method", "tasks", "IQM normalised [95% CI]", *(f"gap closed, {r}" for r in regimes),
+    head = ["rank", "method", "tasks", "IQM normalised [95% CI]", "optimality gap [95% CI]",
+            "P(improvement vs BC) [95% CI]", *(f"gap closed, {r}" for r in regimes),
             "vs BC: above / below / paired", "expert queries per seed", "wall s per seed"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for i, (m, label, s, c) in enumerate(lines, 1):
@@ -77,17 +82,30 @@ def ranked(rows: list[dict[str, Any]]) -> list[str]:
                 for r in regimes]
         vs = f"{s['wins']} / {s['losses']} / {s['paired']}" if s["paired"] else "—"
         out.append("| " + " | ".join([str(i), f"`{label}`", str(len(s["scores"])),
-                                       f"{stats.fmt(m, 3)} {stats.ci_text(c, 3)}", *gaps, vs,
+                                       f"{stats.fmt(m, 3)} {stats.ci_text(c, 3)}", *_agarwal(s), *gaps, vs,
                                        stats.fmt(stats.nanmean(s["queries"]), 0), stats.fmt(stats.nanmean(s["wall"]), 1)])
                    + " |")
     seeds = seeds_text(int(r["seed"]) for r in rows)
     caption = (f"*Ranked by the IQM (the mean of the middle 50% of runs) of the normalised score (random = 0, expert "
                f"= 1) over tasks × seeds (seeds {seeds}), with its 95% stratified-bootstrap interval (seeds resampled "
-               "within each task, as rliable does). Gap closed: (method − BC) / (reference DAgger − BC) of the mean "
+               "within each task, as rliable does); likewise the optimality gap, the mean shortfall of the runs "
+               "below the expert, max(1 − score, 0), and P(improvement vs BC), the probability that a run of the "
+               "method beats a run of BC on the same task (Mann–Whitney U / (n·m), ties ½), averaged over the tasks BC "
+               "has, with the runs of each resampled independently within each task (Agarwal et al., 2021). Gap closed: (method − BC) / (reference DAgger − BC) of the mean "
                "return per task, averaged over the tasks of the regime (their number in brackets). vs BC: tasks where "
                "the paired 95% interval of the return difference (same seeds and demonstrations) lies above / below 0, "
                "of the tasks paired. The anchors (expert, random) are left out.*")
     return [caption, "", *out]
+
+
+def _agarwal(s: dict[str, Any]) -> list[str]:
+    """The optimality gap and P(improvement vs BC) cells of a method (``_task_stats``), with their CIs."""
+    g, cg = stats.aggregate_ci(s["scores"], "optimality gap")
+    cells = [f"{stats.fmt(g, 3)} {stats.ci_text(cg, 3)}"]
+    if not s["mine"]:
+        return [*cells, "—"]
+    p, cp = stats.probability_of_improvement_ci(s["mine"], s["bc"])
+    return [*cells, f"{stats.fmt(p, 2)} {stats.ci_text(cp, 2)}"]
 
 
 def ranking(rows: list[dict[str, Any]], suite: str) -> list[str]:

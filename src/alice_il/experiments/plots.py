@@ -1,18 +1,21 @@
 """The report's plots (matplotlib, PNG) and the learning curves they draw.
 
-``plot(rows, out_dir)`` writes, from the rows grouped into configurations: ``returns.png`` and
-``mismatch.png`` (per setting, each configuration's mean with 95% CI error bars),
+``plot(rows, out_dir)`` writes, from the rows grouped into configurations: ``returns.png`` (per
+setting, each configuration's mean as a point with its 95% CI: a return has no natural zero and
+can be negative, so no bar from 0) and ``mismatch.png`` (the same as bars from 0, a fraction),
 ``mismatch_vs_demos.png`` (with several numbers of demonstrations), ``curves_*.png`` (per setting
 with an iterative configuration: roll-out return — and mismatch where recorded — per iterate or
-round, mean ± 95% CI over seeds) and ``profile.png`` (two tasks or more: the performance profile
-of each method with a stratified bootstrap band).
+round, mean ± 95% CI over seeds; integer ticks) and ``profile.png`` (two tasks or more: the
+performance profile of each method with a stratified bootstrap band, and ``above_one_note`` where
+a normalised score exceeds 1).
 """
 
 from __future__ import annotations
 
 import re
+import textwrap
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +24,18 @@ import numpy as np
 from alice_il.experiments.groups import Analysis, Group, algo_order, is_anchor, role, setting, show
 from alice_il.stats import finite, interval, nanmean, performance_profile
 from alice_il.utils import atomic_path
+
+#: Why a normalised score can exceed 1.
+ABOVE_ONE = ("the expert and random reference returns come from a separate evaluation sample, so a learner's own "
+             "evaluation episodes can return more than the expert's")
+
+
+def above_one_note(scores: Any) -> str:
+    """A note on the normalised ``scores`` above 1 (how many, the largest, why: ``ABOVE_ONE``); "" if none is."""
+    a = finite(scores)
+    n = int((a > 1).sum())
+    return f"{n} of {len(a)} normalised scores exceed 1 (largest {a.max():.3f}): {ABOVE_ONE}." if n else ""
+
 
 # -- learning curves ---------------------------------------------------------------------------------
 
@@ -75,9 +90,9 @@ def curve_panels(an: Analysis) -> list[tuple[str, list[Group]]]:
 # -- the plots ---------------------------------------------------------------------------------------
 
 
-def plot(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
-    """Bar charts of return and mismatch per setting (95% CI error bars); mismatch vs #demos;
-    learning curves of iterative algorithms per setting; a performance profile over tasks."""
+def figures(rows: list[dict[str, Any]]) -> Iterator[tuple[str, Any]]:
+    """(file name, matplotlib figure) of each plot of ``rows`` (what ``plot`` writes); the caller
+    closes each figure."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -87,25 +102,31 @@ def plot(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     panels: dict[tuple[str, ...], list[Group]] = defaultdict(list)
     for g in an.groups:
         panels[(str(g.first["env"]), setting(g.first), *(f"{k}={show(g.config[k])}" for k in an.extra))].append(g)
-    paths = []
+    yield "returns.png", _bars(plt, panels, "return_mean", "return", points=True)
+    yield "mismatch.png", _bars(plt, panels, "mismatch", "on-policy mismatch")
+    if len({int(g.first["demos"]) for g in an.groups}) > 1:
+        yield "mismatch_vs_demos.png", _mismatch_vs_demos(plt, panels)
+    for name, scope in curve_panels(an):
+        yield name, _plot_curves(plt, scope)
+    fig = _profile(plt, an)
+    if fig is not None:
+        yield "profile.png", fig
 
-    def save(fig: Any, name: str) -> None:
+
+def plot(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
+    """Writes the ``figures`` of ``rows`` into ``out_dir`` as PNG: return (points) and mismatch (bars)
+    per setting with 95% CIs; mismatch vs #demos; learning curves of iterative algorithms per
+    setting; a performance profile over tasks."""
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for name, fig in figures(rows):
         fig.tight_layout()
         p = out_dir / name
         with atomic_path(p) as tmp:
             fig.savefig(tmp, dpi=110, format="png")
         plt.close(fig)
         paths.append(p)
-
-    for metric, fname, ylabel in (("return_mean", "returns.png", "return"), ("mismatch", "mismatch.png", "on-policy mismatch")):
-        save(_bars(plt, panels, metric, ylabel), fname)
-    if len({int(g.first["demos"]) for g in an.groups}) > 1:
-        save(_mismatch_vs_demos(plt, panels), "mismatch_vs_demos.png")
-    for name, scope in curve_panels(an):
-        _plot_curves(plt, scope, name, save)
-    fig = _profile(plt, an)
-    if fig is not None:
-        save(fig, "profile.png")
     return paths
 
 
@@ -113,8 +134,9 @@ def _title(k: tuple[str, ...]) -> str:
     return "\n".join([k[0], ", ".join(k[1:])])
 
 
-def _bars(plt: Any, panels: dict[tuple[str, ...], list[Group]], metric: str, ylabel: str) -> Any:
-    """One panel per setting: each configuration's mean of ``metric`` with 95% CI error bars."""
+def _bars(plt: Any, panels: dict[tuple[str, ...], list[Group]], metric: str, ylabel: str, points: bool = False) -> Any:
+    """One panel per setting: each configuration's mean of ``metric`` with 95% CI error bars, as bars
+    from 0, or (``points``) as points."""
     keys = sorted(panels)
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
     for ax, k in zip(axes[0], keys):
@@ -133,7 +155,11 @@ def _bars(plt: Any, panels: dict[tuple[str, ...], list[Group]], metric: str, yla
         if not labels:
             continue
         x = np.arange(len(labels))
-        ax.bar(x, means, yerr=np.array(errs).T, capsize=3, color="tab:blue", alpha=0.8)
+        if points:
+            ax.errorbar(x, means, yerr=np.array(errs).T, fmt="o", capsize=3, color="tab:blue")
+            ax.set_xlim(-0.5, len(labels) - 0.5)
+        else:
+            ax.bar(x, means, yerr=np.array(errs).T, capsize=3, color="tab:blue", alpha=0.8)
         ax.set_xticks(x, labels, rotation=45, ha="right", fontsize=7)
         ax.set_title(_title(k), fontsize=9)
         ax.set_ylabel(ylabel + " (95% CI)")
@@ -186,11 +212,19 @@ def _profile(plt: Any, an: Analysis) -> Any | None:
     ax.set_ylabel("fraction of runs with score > τ")
     ax.set_title(f"Performance profile over {len(by_task)} tasks × seeds (95% stratified bootstrap band)", fontsize=8)
     ax.legend(fontsize=7)
+    note = above_one_note(allv)
+    if note:
+        ax.axvline(1.0, ls=":", lw=1, color="gray")
+        ax.text(0.02, 0.03, textwrap.fill(note, 60), transform=ax.transAxes, fontsize=6, va="bottom",
+                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
     return fig
 
 
-def _plot_curves(plt: Any, scope: list[Group], name: str, save: Callable[[Any, str], None]) -> None:
-    """One setting's learning curves: return (and mismatch) per iterate or round, mean ± 95% CI over seeds."""
+def _plot_curves(plt: Any, scope: list[Group]) -> Any:
+    """One setting's learning curves: return (and mismatch) per iterate or round, mean ± 95% CI over
+    seeds, on integer ticks."""
+    from matplotlib.ticker import MaxNLocator
+
     ret_keys = {k for g in scope for k in curve_keys(g.first)[0]}
     mm_keys = {k for g in scope for k in curve_keys(g.first)[1]}
     ncols = 2 if mm_keys else 1
@@ -214,7 +248,8 @@ def _plot_curves(plt: Any, scope: list[Group], name: str, save: Callable[[Any, s
                                color="gray" if role(g.algo) == "baseline" else "black", label=f"{g.label} (evaluation)")
         ax.set_ylabel(ylabel)
         ax.set_xlabel(" / ".join(sorted(xlabels)))
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.legend(fontsize=6)
     g0 = scope[0].first
     fig.suptitle(f"{g0['env']}, {setting(g0)}, {g0['demos']} demos: mean ± 95% CI over seeds", fontsize=9)
-    save(fig, name)
+    return fig

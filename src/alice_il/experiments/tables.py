@@ -29,11 +29,12 @@ from alice_il.experiments.groups import (
     sortable,
     value_key,
 )
-from alice_il.experiments.plots import curve_panels
+from alice_il.experiments.plots import above_one_note, curve_panels
 from alice_il.stats import (
     CI,
     METHOD_TEXT,
     MIN_SEEDS,
+    aggregate_ci,
     ci_text,
     finite,
     fmt,
@@ -42,6 +43,7 @@ from alice_il.stats import (
     iqm_ci,
     nanmean,
     paired,
+    probability_of_improvement_ci,
     std,
     t_critical,
 )
@@ -235,14 +237,16 @@ def comparisons(an: Analysis) -> list[str]:
             ms = [fmt(m["diff"], 4, True), ci_text(CI(m["lo"], m["hi"], m["method"]), 4, True)] if m else ["—", "—"]
             lines.append("| " + " | ".join([*an.labels(g), str(c["n"]), _method_cell(CI(0, 0, c["method"]), c["n"]),
                                             fmt(c["diff"], 1, True), ci_text(CI(c["lo"], c["hi"], c["method"]), 1, True),
-                                            f"{c['p_better']:.2f}", *ms]) + " |")
+                                            f"{c['wins']:.2f}", *ms]) + " |")
     if not lines:
         return []
     return (["", "## Paired comparison against BC (same seeds, same demonstrations)", ""]
-            + caption("Δ = algo − BC of the per-seed means, on the seeds both have; P(improvement) = fraction of those "
-                      "seeds on which the algorithm's return beats BC's (ties count ½); lower mismatch is better.",
+            + caption("Δ = algo − BC of the per-seed means, on the seeds both have; wins vs BC = fraction of those "
+                      "seeds on which the algorithm's return beats BC's (ties count ½; not the probability of "
+                      "improvement of the aggregates, which compares every run with every run); lower mismatch is "
+                      "better.",
                       methods)
-            + an.header("n", "CI", "Δ return vs BC", "95% CI", "P(improvement)", "Δ mismatch", "95% CI") + lines)
+            + an.header("n", "CI", "Δ return vs BC", "95% CI", "wins vs BC", "Δ mismatch", "95% CI") + lines)
 
 
 def _diff_cell(d: dict[str, Any] | None, digits: int) -> str:
@@ -329,52 +333,78 @@ def gaps(an: Analysis) -> list[str]:
 # -- over tasks, and the plots -----------------------------------------------------------------------
 
 
-def aggregates(an: Analysis) -> list[str]:
-    """With two tasks or more: the IQM of each method's normalised score over tasks × seeds and its
-    stratified bootstrap CI (the anchors left out)."""
+def _per_method(an: Analysis) -> tuple[dict[str, list[np.ndarray]], dict[str, tuple[list[np.ndarray], list[np.ndarray]]]]:
+    """Per method label (the anchors left out): its normalised scores per task; and, on the tasks with
+    a baseline (BC) other than itself, its scores and the baseline's beside them."""
     by_task, labels = an.tasks()
+    per: dict[str, list[np.ndarray]] = defaultdict(list)
+    vs: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = defaultdict(lambda: ([], []))
+    for gs in by_task.values():
+        base = an.baseline(gs)
+        for g in gs:
+            if is_anchor(g.algo):
+                continue
+            per[labels[id(g)]].append(g.vals("normalized_score"))
+            if base is not None and g is not base:
+                vs[labels[id(g)]][0].append(g.vals("normalized_score"))
+                vs[labels[id(g)]][1].append(base.vals("normalized_score"))
+    return per, vs
+
+
+def _aggregate_line(lab: str, tasks: list[np.ndarray], vs: tuple[list[np.ndarray], list[np.ndarray]] | None) -> str:
+    m, c = iqm_ci(tasks)
+    few = " ⚠" if min(len(finite(t)) for t in tasks) < MIN_SEEDS else ""
+    g, cg = aggregate_ci(tasks, "optimality gap")
+    p, cp = probability_of_improvement_ci(*vs) if vs else (math.nan, CI(math.nan, math.nan, "—"))
+    runs = int(sum(len(finite(t)) for t in tasks))
+    return (f"| {lab} | {len(tasks)} | {runs} | {fmt(m, 3)} | {ci_text(c, 3)}{few} | "
+            f"{fmt(nanmean(np.concatenate(tasks)), 3)} | {fmt(g, 3)} | {ci_text(cg, 3)}{few} | {fmt(p, 2)} | "
+            f"{ci_text(cp, 2)}{few if vs else ''} |")
+
+
+def aggregates(an: Analysis) -> list[str]:
+    """With two tasks or more, per method over tasks × seeds of the normalised score (the anchors left
+    out): the IQM, the mean, the optimality gap and the probability of improvement over BC, as rliable
+    defines them, with stratified bootstrap CIs."""
+    by_task, _ = an.tasks()
     if len(by_task) < 2:
         return []
-    per_algo: dict[str, list[np.ndarray]] = defaultdict(list)
-    for gs in by_task.values():
-        for g in gs:
-            if not is_anchor(g.algo):
-                per_algo[labels[id(g)]].append(g.vals("normalized_score"))
-    if not per_algo:
+    per, vs = _per_method(an)
+    per = {lab: t for lab, t in per.items() if sum(len(finite(x)) for x in t)}
+    if not per:
         return []
-    lines = []
-    for lab in sorted(per_algo, key=lambda a: algo_order(a)):
-        tasks = per_algo[lab]
-        runs = int(sum(len(finite(t)) for t in tasks))
-        if not runs:
-            continue
-        m, c = iqm_ci(tasks)
-        few = min(len(finite(t)) for t in tasks) < MIN_SEEDS
-        lines.append(f"| {lab} | {len(tasks)} | {runs} | {fmt(m, 3)} | {ci_text(c, 3)}{' ⚠' if few else ''} | "
-                     f"{fmt(nanmean(np.concatenate(tasks)), 3)} |")
-    n_tasks = {len(per_algo[a]) for a in per_algo}
+    lines = [_aggregate_line(lab, per[lab], vs.get(lab)) for lab in sorted(per, key=algo_order)]
     out = ["", f"## Aggregates over {len(by_task)} tasks (rliable-style)", "",
            "*IQM = interquartile mean (the mean of the middle 50% of runs, `scipy.stats.trim_mean(x, 0.25)`) of the "
-           f"normalised score over tasks × seeds, per algorithm (the anchors expert and random left out). 95% CI: "
-           f"{METHOD_TEXT['strat']}, as in rliable (Agarwal et al., 2021). ⚠: a task with fewer than {MIN_SEEDS} "
-           "seeds (the interval is then too narrow). Performance profile: `profile.png`.*", ""]
-    if len(n_tasks) > 1:
+           "normalised score over tasks × seeds, per algorithm (the anchors expert and random left out); mean: of all "
+           "its runs; optimality gap: the mean of max(1 − score, 0) over its runs (the shortfall below the expert); "
+           "P(improvement vs BC): per task, the probability that one of its runs beats one of BC's (Mann–Whitney U / "
+           "(n·m), ties ½), averaged over the tasks BC has — all as in rliable (Agarwal et al., 2021). 95% CI: "
+           f"{METHOD_TEXT['strat']}; for P(improvement) the two algorithms' seeds are resampled independently. "
+           f"⚠: a task with fewer than {MIN_SEEDS} seeds (the interval is then too narrow). Performance profile: "
+           "`profile.png`.*", ""]
+    note = above_one_note(np.concatenate([x for t in per.values() for x in t]))
+    if note:
+        out += [f"*{note}*", ""]
+    if len({len(t) for t in per.values()}) > 1:
         out += ["*The algorithms ran on different sets of tasks (tasks column): compare rows with the same tasks only.*", ""]
-    return out + ["| algorithm | tasks | runs | IQM normalised | 95% CI | mean normalised |", "|---|---|---|---|---|---|"] + lines
+    head = ["algorithm", "tasks", "runs", "IQM normalised", "95% CI", "mean normalised", "optimality gap", "95% CI",
+            "P(improvement vs BC)", "95% CI"]
+    return out + ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + lines
 
 
 def plots_section(an: Analysis) -> list[str]:
     """The plots ``plots.plot`` writes beside the report, and what each shows."""
-    bars = ["returns.png", "mismatch.png"]
     out = ["", "## Plots", ""]
-    out.append("* " + ", ".join(f"`{f}`" for f in bars) + ": per setting, the mean of each configuration with 95% CI "
-               "error bars (the rule above).")
+    out.append("* `returns.png`, `mismatch.png`: per setting, the mean of each configuration with 95% CI error bars "
+               "(the rule above); the return as points (it has no natural zero and can be negative), the mismatch as "
+               "bars from 0.")
     if len({int(g.first["demos"]) for g in an.groups}) > 1:
         out.append("* `mismatch_vs_demos.png`: mean on-policy mismatch against the number of demonstrations.")
     by_task, _ = an.tasks()
     if len(by_task) >= 2 and any(not is_anchor(g.algo) for g in an.groups):
         out.append("* `profile.png`: performance profile, the fraction of runs (tasks × seeds) with normalised score > τ "
-                   "per algorithm, with a 95% stratified bootstrap band.")
+                   "per algorithm, with a 95% stratified bootstrap band (and a note where a score exceeds 1).")
     curves = [f for f, _ in curve_panels(an)]
     if curves:
         out.append("* Learning curves: roll-out return per iterate or round, on the algorithm's own training roll-outs, "
