@@ -9,9 +9,12 @@ Arrays (or dicts seed → value) in, numbers out: no rows, no Markdown. The repo
   (a key of ``METHOD_TEXT``).
 * **Paired differences** (``paired``) and **gap closed** (``gap_closed``) on the seeds the
   configurations share.
-* **Aggregates over tasks** as in rliable (Agarwal et al., "Deep RL at the edge of the
-  statistical precipice"): the interquartile mean (``iqm``, ``iqm_ci``) with a stratified
-  bootstrap (``stratified_bootstrap``) and performance profiles (``performance_profile``).
+* **Aggregates over tasks** as rliable defines them (Agarwal et al., "Deep RL at the edge of the
+  statistical precipice"): the IQM, mean, median and optimality gap (``AGGREGATES``,
+  ``aggregate``, ``aggregate_ci``, ``iqm_ci``), the probability of improvement
+  (``probability_of_improvement``, ``_ci``), each with a stratified percentile bootstrap
+  (``stratified_resamples``: runs resampled within each task), and performance profiles
+  (``performance_profile``). ``tests/test_rliable_match.py`` checks them against rliable.
 
 No results row goes through this module (it is outside the code digest,
 ``experiments/provenance.py``): a statistic a row records is computed by the code that makes it.
