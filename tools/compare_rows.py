@@ -8,8 +8,8 @@ A refactor that must not change results proves it with this: each side runs the 
 other. ``smoke`` is every built-in algorithm at its smoke params on CartPole and a toy MDP;
 ``alice`` the ALICE family's code paths at small params, then its full defaults; ``all`` both.
 Every row field is compared except the key, the code and row digests and the timing fields
-(``runner.is_timing``); ``--drop KEY`` also leaves out a row field or history-entry key that the
-change removes on purpose. The side files are written after every cell under ``--out`` (a rerun
+(``runner.is_timing``); ``--drop KEY`` also leaves out a field (at any depth) that the change
+removes on purpose. The side files are written after every cell under ``--out`` (a rerun
 resumes). Prints one line per cell and a summary; exit code 1 on any difference.
 """
 
