@@ -28,7 +28,7 @@ import dataclasses
 import difflib
 import os
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,7 +42,7 @@ from alice_il.envs import Space, check_env_id, has_time_limit, make, space_of, s
 from alice_il.metrics import EvalResult
 from alice_il.types import ConfigError, Policy, Trajectory, check_range
 
-__all__ = ["Algorithm", "FittedPolicy", "collect_demos", "env_id_of", "evaluate", "make_algorithm"]
+__all__ = ["Algorithm", "Evaluation", "FittedPolicy", "collect_demos", "env_id_of", "evaluate", "make_algorithm"]
 
 #: The learner settings ``learner=`` takes as a dict (the run fields of ``alice-il run``).
 LEARNER_FIELDS = ("hidden", "head", "history", "hide", "lr", "steps", "batch_size", "weight_decay", "val_fraction",
@@ -391,7 +391,16 @@ def _params(spec: Spec, params: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
-def evaluate(policy: Any, env: Any, n_episodes: int = 10, seed: int = 0, *, expert: Any = None) -> EvalResult:
+@dataclass(frozen=True)
+class Evaluation(EvalResult):
+    """``metrics.EvalResult`` that unpacks as ``mean, std`` of the return, as SB3's
+    ``evaluate_policy`` returns them."""
+
+    def __iter__(self) -> Iterator[float]:
+        return iter((self.return_mean, self.return_std))
+
+
+def evaluate(policy: Any, env: Any, n_episodes: int = 10, seed: int = 0, *, expert: Any = None) -> Evaluation:
     """Roll ``policy`` (an alice-il policy, an SB3-like model or a function obs -> action) out for
     ``n_episodes`` episodes on ``env`` (an id, an instance or a function making one; episode ``i``
     resets with seed ``seed + i``). Unpacks as ``mean, std`` of the return, like SB3's
@@ -406,8 +415,9 @@ def evaluate(policy: Any, env: Any, n_episodes: int = 10, seed: int = 0, *, expe
     if isinstance(policy, FittedPolicy) and fitted != facts.space:
         raise ConfigError(f"evaluate: the policy acts in {fitted} but the env is {facts.space}; evaluate it on the env "
                           "it was fitted on")
-    return evaluate_on(as_policy(policy), env_id, n_episodes=n_episodes, seed=seed, space=facts.space,
-                       expert=as_expert(expert, facts.space))
+    res = evaluate_on(as_policy(policy), env_id, n_episodes=n_episodes, seed=seed, space=facts.space,
+                      expert=as_expert(expert, facts.space))
+    return Evaluation(**{f.name: getattr(res, f.name) for f in dataclasses.fields(res)})
 
 
 def collect_demos(env: Any, expert: Any, n: int, *, seed: int = 0, noise: float = 0.0) -> list[Trajectory]:

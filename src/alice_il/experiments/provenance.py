@@ -40,6 +40,7 @@ PACKAGE = Path(__file__).resolve().parents[1]
 #: in "/" names every file under that folder).
 NOT_RESULT_AFFECTING = frozenset({
     "cli.py",
+    "learn.py",  # the object API: it calls the algorithms as the functional API does, and writes no row
     "experiments/bench.py",
     "experiments/backends.py",
     "experiments/report.py",  # the report: its groups, tables, plots and statistics

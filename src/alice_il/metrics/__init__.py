@@ -12,7 +12,6 @@ reads 0.31 on Ant for a policy at the expert's return).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,10 +35,6 @@ class EvalResult:
     action_distance: float | None = None
     """Continuous actions: mean over visited states of |a − a*| / (high − low), averaged over the
     action dimensions — a graded companion of the thresholded mismatch (0 = the expert's action)."""
-
-    def __iter__(self) -> Iterator[float]:
-        """``mean, std = result``: the return's mean and std, as SB3's ``evaluate_policy`` returns them."""
-        return iter((self.return_mean, self.return_std))
 
 
 def action_errors(acts: np.ndarray, labels: np.ndarray, space: Space) -> tuple[np.ndarray, np.ndarray | None]:
