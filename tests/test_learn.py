@@ -24,7 +24,7 @@ class WithBias(gym.ObservationWrapper):
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         low, high = env.observation_space.low, env.observation_space.high
-        self.observation_space = gym.spaces.Box(np.append(low, 0.0), np.append(high, 2.0), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(np.append(low, 0.0).astype(np.float32), np.append(high, 2.0).astype(np.float32))
 
     def observation(self, obs: np.ndarray) -> np.ndarray:
         return np.append(obs, 1.0).astype(np.float32)
@@ -131,3 +131,10 @@ def test_import_alice_il_stays_cheap():
                          capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
     assert callable(alice_il.make_algorithm) and callable(alice_il.evaluate)
+
+
+def test_a_policy_evaluated_on_another_kind_of_env_is_refused_in_one_line():
+    demos = alice_il.collect_demos("CartPole-v1", pd_action, 2)
+    policy = alice_il.make_algorithm("bc", "CartPole-v1", learner={"steps": 50}).fit(demos)
+    with pytest.raises(ConfigError, match=r"fitted on observations \(4,\).*env has \(3,\)"):
+        alice_il.evaluate(policy, "Pendulum-v1")

@@ -411,13 +411,17 @@ def evaluate(policy: Any, env: Any, n_episodes: int = 10, seed: int = 0, *, expe
     check_range("seed", seed, 0, None, integer=True)
     env_id = env_id_of(env)
     facts = _env_facts(env_id, "evaluate")
-    fitted = getattr(policy, "space", None)
-    if isinstance(policy, FittedPolicy) and fitted != facts.space:
-        raise ConfigError(f"evaluate: the policy acts in {fitted} but the env is {facts.space}; evaluate it on the env "
-                          "it was fitted on")
+    if isinstance(policy, FittedPolicy) and _kind(policy.space) != _kind(facts.space):
+        raise ConfigError(f"evaluate: the policy was fitted on observations {policy.space.obs_shape} and actions "
+                          f"{_kind(policy.space)[1:]}, but the env has {facts.space.obs_shape} and "
+                          f"{_kind(facts.space)[1:]}; evaluate it on an env like the one it was fitted on")
     res = evaluate_on(as_policy(policy), env_id, n_episodes=n_episodes, seed=seed, space=facts.space,
                       expert=as_expert(expert, facts.space))
     return Evaluation(**{f.name: getattr(res, f.name) for f in dataclasses.fields(res)})
+
+
+def _kind(space: Space) -> tuple[Any, ...]:
+    return space.obs_shape, "discrete" if space.discrete else "continuous", space.n_actions
 
 
 def collect_demos(env: Any, expert: Any, n: int, *, seed: int = 0, noise: float = 0.0) -> list[Trajectory]:
