@@ -1,8 +1,8 @@
 """Every code block of the README and the docs runs as written.
 
 * ``python`` blocks run in order, one subprocess per page (its working folder and ``ALICE_IL_DATA``
-  a fresh temporary folder), each block in a fresh namespace unless it is marked
-  ``<!-- snippet: continued -->`` (it goes on in the previous block's). A block whose first line
+  a fresh temporary folder), each block in a fresh namespace: a reader can copy any one of them
+  alone. A block whose first line
   is ``# name.py`` is a file: it is written to the working folder and imported, as a reader would
   save it (the page's shell commands then find it on ``PYTHONPATH=.``). Each block gets
   ``BLOCK_SECONDS`` of wall time (a guard against an example that trains for minutes: shrink its
@@ -80,10 +80,8 @@ ALL = [b for p in published.pages(ROOT) for b in blocks(p)]
 RUNNER = r"""
 import importlib, json, sys, time, traceback
 sys.path.insert(0, ".")
-ns = {}
 for b in json.load(open(sys.argv[1])):
-    if b["mark"] != "continued":
-        ns = {"__name__": "__snippet__"}
+    ns = {"__name__": "__snippet__"}
     first = b["code"].lstrip().splitlines()[0] if b["code"].strip() else ""
     t = time.process_time()
     try:
@@ -171,10 +169,8 @@ def test_every_code_block_of_the_page_runs(page: Path, tmp_path: Path, monkeypat
 
 def test_blocks_that_do_not_run_are_few_and_say_why():
     marks = [b for b in ALL if b.mark]
-    assert all(b.mark in ("no-run", "continued") for b in marks), [f"{b.page}:{b.line} {b.mark}" for b in marks]
-    no_run = [b for b in marks if b.mark == "no-run"]
-    assert all(b.reason for b in no_run), [f"{b.page}:{b.line}" for b in no_run if not b.reason]
-    assert len(no_run) <= MAX_NO_RUN, [f"{b.page}:{b.line} ({b.reason})" for b in no_run]
+    assert all(b.mark == "no-run" and b.reason for b in marks), [f"{b.page}:{b.line} {b.mark}" for b in marks]
+    assert len(marks) <= MAX_NO_RUN, [f"{b.page}:{b.line} ({b.reason})" for b in marks]
 
 
 def test_the_command_reader_finds_what_a_reader_would_type():
