@@ -47,6 +47,8 @@ STREAMS: dict[str, int] = {
     "plugin": 90,  # free for plug-in algorithms: rng(seed, "plugin", any ints)
     "dart-rollout": 91,  # DART's noisy demonstrations
     "gail": 92,  # GAIL's policy optimisation
+    "airl": 95,  # AIRL's policy optimisation
+    "reset-irl": 96,  # reset-based IRL's policy optimisation and its expert-state resets
 }
 
 _RESET_BITS = 31

@@ -349,6 +349,8 @@ BUILTIN = (
     "alice_il.algorithms.alice.alice_fail",
     "alice_il.algorithms.alice.alice_cov_fail",
     "alice_il.algorithms.gail",
+    "alice_il.algorithms.airl",
+    "alice_il.algorithms.reset_irl",
 )
 
 
