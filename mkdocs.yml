@@ -55,6 +55,8 @@ nav:
       - DAgger: algorithms/dagger.md
       - DART: algorithms/dart.md
       - GAIL: algorithms/gail.md
+      - AIRL: algorithms/airl.md
+      - Reset-based IRL: algorithms/reset-irl.md
       - alice (the default): algorithms/alice.md
       - ALICE-Cov: algorithms/alice-cov.md
       - ALICE-FAIL: algorithms/alice-fail.md
