@@ -164,7 +164,7 @@ class _AirlCallback(BaseCallback):
         x, a = self.expert[0], self.expert[1]
         act = torch.as_tensor(a, dtype=torch.long if self.space.discrete else torch.float32)
         with torch.no_grad():
-            _, logp, _ = self.model.policy.evaluate_actions(torch.as_tensor(x), act)  # type: ignore[attr-defined]
+            _, logp, _ = self.model.policy.evaluate_actions(torch.as_tensor(x), act)  # type: ignore[attr-defined,operator]
         return logp.numpy().astype(np.float32)
 
     def _on_rollout_end(self) -> None:

@@ -37,16 +37,16 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from alice_il import seeds as streams
+from alice_il.algorithms import gail
 from alice_il.algorithms.alice.nextstate import require_states
 from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
-from alice_il.algorithms.gail import Discriminator, GailConfig, GailPolicy, _GailCallback, _NoReward, _Standardize
 from alice_il.envs import ActionHistory, ObservationMask, make, observe, set_state
 from alice_il.policies import PolicyConfig, features
 from alice_il.types import Transitions, check_range, flatten
 
 
 @dataclass(frozen=True)
-class ResetIrlConfig(GailConfig):
+class ResetIrlConfig(gail.GailConfig):
     """Reset-based IRL settings: GAIL's, and how often an episode starts from a demonstration state."""
 
     reset_prob: float = 0.5
@@ -94,7 +94,7 @@ def _reset_env(task: TrainInputs, pcfg: PolicyConfig, mean: np.ndarray, std: np.
         env = mask = ObservationMask(env, pcfg.hide)
     if pcfg.history:
         env = hist = ActionHistory(env, pcfg.history)
-    return _NoReward(_Standardize(ExpertReset(env, base, starts, prob, rng, mask, hist), mean, std))
+    return gail._NoReward(gail._Standardize(ExpertReset(env, base, starts, prob, rng, mask, hist), mean, std))
 
 
 def _expert_resets(venv: DummyVecEnv) -> int:
@@ -117,7 +117,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: ResetIrlConfig) -> tup
     expert = (((x - mean) / std).astype(np.float32), np.asarray(tx.labels))
     with torch.random.fork_rng():
         torch.manual_seed(streams.torch_seed(member.seed, "reset-irl", 1))
-        disc = Discriminator(x.shape[1], tuple(cfg.disc_hidden), task.space)
+        disc = gail.Discriminator(x.shape[1], tuple(cfg.disc_hidden), task.space)
     venv = DummyVecEnv([lambda i=i: _reset_env(task, pcfg, mean, std, tx, cfg.reset_prob,  # type: ignore[misc]
                                                streams.rng(member.seed, "reset-irl", 3, i))
                         for i in range(cfg.n_envs)])
@@ -128,7 +128,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: ResetIrlConfig) -> tup
                 seed=streams.reset_seed(member.seed, "reset-irl", 0), device="cpu", verbose=0)
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a /tmp/SB3-* folder per learn()
     rows: list[dict[str, Any]] = []
-    cb = _GailCallback(disc, expert, cfg, streams.rng(member.seed, "reset-irl", 2), member.seed, rows)
+    cb = gail._GailCallback(disc, expert, cfg, streams.rng(member.seed, "reset-irl", 2), member.seed, rows)
     model.learn(total_timesteps=cfg.timesteps, callback=cb)
     resets = _expert_resets(venv)
     venv.close()
@@ -137,7 +137,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: ResetIrlConfig) -> tup
             "reset_irl_train_env_return": cb.last.get("charts/env_return"),
             "reset_irl_disc_expert_acc": cb.last.get("charts/disc_expert_acc"),
             "reset_irl_disc_policy_acc": cb.last.get("charts/disc_policy_acc")}
-    return Trained(GailPolicy(model.policy, pcfg, task.space, mean, std), info), rows
+    return Trained(gail.GailPolicy(model.policy, pcfg, task.space, mean, std), info), rows
 
 
 @algorithm("reset-irl", config=ResetIrlConfig, needs={"demos", "sim_state"},
