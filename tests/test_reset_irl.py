@@ -1,6 +1,7 @@
 """Reset-based IRL: episodes start from demonstration states (their time, their view with its
 history) at the configured rate, the env's own reset otherwise; it refuses demonstrations or envs
-without simulator states; no expert queries; slow: it learns CartPole and Hopper's Easy presets."""
+without simulator states; no expert queries; slow: it reaches the expert on cartpole/easy and
+learns hopper/easy (short of the expert at the default budget)."""
 
 from __future__ import annotations
 
@@ -89,3 +90,13 @@ def test_reset_irl_reaches_the_expert_on_cartpole_easy() -> None:
     rows = run_cell(_preset("cartpole/easy", eval_episodes=20), [0, 1], progress=False)
     assert min(r["return_mean"] for r in rows) >= 475
     assert all(r["expert_queries"] == 0 for r in rows)
+
+
+@pytest.mark.slow
+def test_reset_irl_learns_hopper_easy_at_the_default_budget() -> None:
+    """The default budget (100k env steps) on hopper/easy, calibration seed 0, 10 evaluation
+    episodes: far above random but far from the expert (measured 658.5 against 3527.8, random
+    14.7, about 15 min here: studies/reset-irl-calibrate)."""
+    row = run_cell(_preset("hopper/easy", eval_episodes=10), [0], progress=False)[0]
+    assert row["return_mean"] > 20 * row["random_return_mean"]
+    assert row["expert_queries"] == 0 and row["reset_irl_expert_resets"] > 0
