@@ -4,9 +4,11 @@
   a fresh temporary folder), each block in a fresh namespace: a reader can copy any one of them
   alone. A block whose first line
   is ``# name.py`` is a file: it is written to the working folder and imported, as a reader would
-  save it (the page's shell commands then find it on ``PYTHONPATH=.``). Each block gets
-  ``BLOCK_SECONDS`` of wall time (a guard against an example that trains for minutes: shrink its
-  budget and say the full one in the text, e.g. ``FitConfig(steps=2_000)  # the paper's is 100_000``).
+  save it (the page's shell commands then find it on ``PYTHONPATH=.``). Each block may use
+  ``BLOCK_SECONDS`` of CPU time (measured in the child, so a loaded machine does not fail it: a
+  guard against an example that trains for minutes — shrink its budget and say the full one in the
+  text, e.g. ``FitConfig(steps=2_000)  # the paper's is 100_000``); ``HANG_SECONDS`` of wall time
+  per block only catch a hang.
 * ``bash`` / ``sh`` / ``console`` blocks: every ``alice-il`` command is parsed by the CLI's own
   parser; the cheap ones (``CHEAP``: listings, ``--help``) run, and the algorithms ``run`` and
   ``algos`` name (plug-ins too, on the ``PYTHONPATH=`` the line gives) resolve. Other commands
@@ -32,6 +34,7 @@ from alice_il import cli, published
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK_SECONDS = 30
+HANG_SECONDS = 600
 MAX_NO_RUN = 3
 SHELL = ("bash", "sh", "console", "shell")
 #: Commands that run (listings and help); every other ``alice-il`` command is only parsed (and
@@ -149,12 +152,16 @@ def test_every_code_block_of_the_page_runs(page: Path, tmp_path: Path, monkeypat
         try:
             proc = subprocess.run([sys.executable, "-c", RUNNER, str(tmp_path / "blocks.json")], cwd=tmp_path,
                                   env=_env(tmp_path), capture_output=True, text=True,
-                                  timeout=BLOCK_SECONDS * (1 + len(python)))
+                                  timeout=HANG_SECONDS * len(python))
         except subprocess.TimeoutExpired as e:
             done = (e.stdout or b"").decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
-            raise AssertionError(f"{page.name}: its python blocks took over {BLOCK_SECONDS} s each (done: {done!r}); "
-                                 "shrink the examples' budgets") from None
+            raise AssertionError(f"{page.name}: its python blocks hung (over {HANG_SECONDS} s each; done: {done!r})") from None
         assert proc.returncode == 0, proc.stderr[-3000:]
+        for line in proc.stdout.splitlines():
+            if line.startswith('{"line"'):
+                b = json.loads(line)
+                assert b["cpu_s"] <= BLOCK_SECONDS, (f"{page.name}:{b['line']}: the block used {b['cpu_s']} s of CPU "
+                                                     f"(over {BLOCK_SECONDS}); shrink its budget")
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
