@@ -47,6 +47,7 @@ STREAMS: dict[str, int] = {
     "plugin": 90,  # free for plug-in algorithms: rng(seed, "plugin", any ints)
     "dart-rollout": 91,  # DART's noisy demonstrations
     "gail": 92,  # GAIL's policy optimisation
+    "iq-learn": 96,  # IQ-Learn's initialisation, minibatches, action samples and env resets
 }
 
 _RESET_BITS = 31
