@@ -62,7 +62,7 @@ class IQLearnConfig:
     chi_alpha: float = 0.5
     """χ² regulariser weight: the loss adds 1/(4 · chi_alpha) · E[r²]."""
     target_tau: float = 0.005
-    """Polyak rate of the target critic that gives V(s') (1: the critic itself, no target network)."""
+    """Polyak rate of the target critic that gives V(s') (1: a copy of the critic's last weights)."""
 
     def check(self) -> None:
         check_range("updates", self.updates, 1, 10**8, integer=True)
@@ -289,15 +289,15 @@ def _train_member(task: TrainInputs, member: Member, cfg: IQLearnConfig) -> tupl
     for k in range(cfg.updates):
         if online is not None:
             online.collect(agent, warm + (k + 1) * (cfg.online_steps - warm) // cfg.updates if k else warm, rng)
-        info = agent.update(_minibatch(expert, online, rng, cfg.batch_size))
+        losses = agent.update(_minibatch(expert, online, rng, cfg.batch_size))
         if (k + 1) % log_every == 0 or k + 1 == cfg.updates:
-            rows.append({"step": k + 1, "seed": member.seed, **info,
+            rows.append({"step": k + 1, "seed": member.seed, **losses,
                          "time/env_steps": online.n if online is not None else 0})
     if online is not None:
         online.collect(agent, cfg.online_steps, rng)
         online.close()
     net = agent.q if agent.actor is None else agent.actor
-    info = {"env_steps": online.n if online is not None else 0, "iq_wall_s": time.perf_counter() - t0,
+    info: dict[str, Any] = {"env_steps": online.n if online is not None else 0, "iq_wall_s": time.perf_counter() - t0,
             "iq_updates": cfg.updates, "iq_mode": "online" if online is not None else "offline",
             "iq_expert_reward": rows[-1]["charts/expert_reward"],
             "iq_train_env_return": float(np.mean(online.returns[-100:])) if online and online.returns else None}
