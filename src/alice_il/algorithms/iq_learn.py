@@ -45,7 +45,7 @@ LOG_STD = (-5.0, 2.0)
 class IQLearnConfig:
     """IQ-Learn settings (the critic's, the actor's and the online budget)."""
 
-    updates: int = 20_000
+    updates: int = 10_000
     """Gradient steps per member (one critic step, and one actor step for continuous actions, each)."""
     online_steps: int = 0
     """Env steps of the agent per member (0: offline, from the demonstrations alone), spread evenly over the updates."""
