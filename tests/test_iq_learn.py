@@ -162,7 +162,7 @@ def test_offline_iq_learn_reaches_the_expert_on_cartpole_easy() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="a known miss: seed 0 returns 790.9 against the expert's 3528 at the defaults "
+@pytest.mark.xfail(reason="a known miss: seed 0 returns 1451.8 against the expert's 3528 at the defaults "
                           "(studies/iq-learn-calibrate); about 9 CPU minutes", strict=False)
 def test_offline_iq_learn_reaches_the_expert_on_hopper_easy() -> None:
     """The defaults, offline, on the MuJoCo Easy preset: within 10% of the shipped expert."""

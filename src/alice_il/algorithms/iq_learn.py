@@ -53,8 +53,8 @@ class IQLearnConfig:
     """Expert transitions per minibatch (online: as many agent transitions besides)."""
     lr: float = 3e-4
     """The critic's Adam learning rate."""
-    actor_lr: float = 3e-4
-    """The actor's Adam learning rate (continuous actions)."""
+    actor_lr: float = 3e-5
+    """The actor's Adam learning rate (continuous actions; a tenth of the critic's, as in the authors' MuJoCo runs)."""
     gamma: float = 0.99
     """Discount factor."""
     temperature: float = 0.01
