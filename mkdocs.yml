@@ -57,6 +57,7 @@ nav:
       - GAIL: algorithms/gail.md
       - AIRL: algorithms/airl.md
       - Reset-based IRL: algorithms/reset-irl.md
+      - IQ-Learn: algorithms/iq-learn.md
       - alice (the default): algorithms/alice.md
       - ALICE-Cov: algorithms/alice-cov.md
       - ALICE-FAIL: algorithms/alice-fail.md

@@ -49,6 +49,7 @@ STREAMS: dict[str, int] = {
     "gail": 92,  # GAIL's policy optimisation
     "airl": 95,  # AIRL's policy optimisation
     "reset-irl": 96,  # reset-based IRL's policy optimisation and its expert-state resets
+    "iq-learn": 97,  # IQ-Learn's initialisation, minibatches, action samples and env resets
 }
 
 _RESET_BITS = 31

@@ -16,4 +16,5 @@ BUILTIN = (
     "alice_il.algorithms.gail",
     "alice_il.algorithms.airl",
     "alice_il.algorithms.reset_irl",
+    "alice_il.algorithms.iq_learn",
 )
