@@ -346,7 +346,6 @@ def _expert_spec(a: argparse.Namespace, spec: str | None) -> str | None:
 
 def _cmd_run(a: argparse.Namespace) -> int:
     from alice_il.algorithms import api
-    from alice_il.experiments.backends import runs_user_code
     from alice_il.experiments.config import (
         ConfigError,
         RunConfig,
@@ -356,11 +355,11 @@ def _cmd_run(a: argparse.Namespace) -> int:
         json_ready,
     )
     from alice_il.experiments.presets import apply_preset
-    from alice_il.experiments.runner import cell_keys, run_cell, same_results
     from alice_il.experiments.suites import MAX_CELL_TIMEOUT
     from alice_il.experiments.validate import (
         check_cell,
         check_data_dir,
+        check_view_of,
         check_writable_dir,
         open_store,
         trust_expert,
@@ -399,7 +398,13 @@ def _cmd_run(a: argparse.Namespace) -> int:
     if a.cell_timeout is not None:
         check_range("--cell-timeout", a.cell_timeout, 0, MAX_CELL_TIMEOUT, lo_open=True,
                     fix="the seconds the cell may run, e.g. 3600")
-    api.resolve(cfg.algo)  # an unknown algorithm, or a plug-in that does not import, is refused first
+    check_view_of(cfg, [cfg.seed])  # a bad env or view, in a second (no torch)
+    api.resolve(cfg.algo)  # an unknown algorithm, or a plug-in that does not import, before the store is opened
+    # the runner imports torch: after the checks that need none
+    from alice_il.experiments.backends import runs_user_code
+    from alice_il.experiments.runner import cell_keys, run_cell, same_results
+
+    _torch_threads()
     store = None if a.no_store else open_store()
     key = cell_keys(cfg, [cfg.seed])[cfg.seed]
     before = store.get(key) if store else None
@@ -497,17 +502,20 @@ def _cmd_bench(a: argparse.Namespace) -> int:
         return 0
     if a.suite is None:
         raise ConfigError("bench needs a suite: a built-in name (alice-il bench --list) or a path to a .toml file")
-    from alice_il.experiments.bench import SuiteFailed, run_suite
     from alice_il.experiments.validate import check_data_dir, check_writable_dir, open_store, trust_expert
 
     check_data_dir()
     overrides = _kv(a.set) or None
     if a.out is not None:
         check_writable_dir(a.out, "--out")
-    if a.trust_pickle and a.suite != "scaling":
-        for cell in load_suite(a.suite, overrides=overrides).cells:
+    if a.suite != "scaling":  # an unknown suite or a bad file: refused before the runner (torch) is imported
+        cells = load_suite(a.suite, overrides=overrides).cells
+        for cell in cells if a.trust_pickle else []:
             trust_expert(cell.expert)
+    from alice_il.experiments.bench import SuiteFailed, run_suite
+
     store = open_store(read_only=a.report_only)  # --report-only reads rows, never writes the store
+    _torch_threads()
     failed = None
     try:
         out = run_suite(a.suite, seeds=a.seeds, seed_start=a.seed_start, out=a.out, overrides=overrides,
@@ -590,7 +598,6 @@ def _cmd_leaderboard(a: argparse.Namespace) -> int:
 
 
 def _migrate_results(a: argparse.Namespace) -> int:
-    from alice_il.experiments import migrate
     from alice_il.experiments.config import ConfigError
     from alice_il.experiments.validate import open_store
 
@@ -598,7 +605,10 @@ def _migrate_results(a: argparse.Namespace) -> int:
         raise ConfigError("results migrate needs --suite NAME (repeat it for several suites)")
     if a.where or a.csv or a.json or a.export or a.import_ or a.allow_unverified or a.current:
         raise ConfigError("results migrate takes --suite, --per-cell and --dry-run only")
+    from alice_il.experiments import migrate
+
     store = open_store(read_only=a.dry_run)
+    _torch_threads()
     try:
         return migrate.run(store, a.suite, a.per_cell, a.dry_run)
     finally:
@@ -677,7 +687,6 @@ def _cmd_demos(a: argparse.Namespace) -> int:
     from alice_il.data.demos import MAX_DEMOS, resolve_record_states
     from alice_il.experiments.config import LIMITS, SEED_LIMIT, check_range
     from alice_il.experiments.validate import check_data_dir, check_out_file, check_task
-    from alice_il.experts import load_expert
 
     if a.demos_cmd == "info":
         trajs, meta = load_demos(a.file)
@@ -695,6 +704,9 @@ def _cmd_demos(a: argparse.Namespace) -> int:
         env_kwargs["max_episode_steps"] = a.max_steps
     out = check_out_file(a.out)
     space, _ = check_task(a.env, env_kwargs, "--max-steps")
+    _torch_threads()
+    from alice_il.experts import load_expert
+
     expert = load_expert(_expert_spec(a, a.expert), a.env)
     noise = Noise(eps=a.noise) if space.discrete else Noise(sigma=a.noise)
     resolve_record_states(a.env, None, a.record_states or False)  # --record-states on an env without state: refuse now
@@ -808,6 +820,7 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
     check_learner(pcfg.hide, pcfg.hidden, pcfg.history, pcfg.head, space, "diagnose")
     if trajs is not None:
         check_trajectories(trajs, space, where=f"--demos {a.demos}", state_dim=state_dim)
+    _torch_threads()
     expert = load_expert(_expert_spec(a, a.expert or knobs.get("expert")), env_id)  # a preset may name its expert
     if trajs is None:
         noise = float(knobs.get("noise", 0.0))
@@ -838,6 +851,7 @@ def _cmd_expert(a: argparse.Namespace) -> int:
         print(json.dumps(experts.load_expert(_expert_spec(a, a.expert), a.env).card, indent=2))
         return 0
     check_range("--eval-episodes", a.eval_episodes, 1, LIMITS["eval_episodes"], integer=True)
+    _torch_threads()
     if a.expert_cmd == "export":
         from alice_il.experts.training.train import export_zip
 
@@ -925,9 +939,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:  # a usage error (one line, already printed) or --help
         return e.code if isinstance(e.code, int) else 2
     from alice_il.envs import EnvError, SimulatorError
-    from alice_il.experiments.config import ConfigError
-    from alice_il.experts import ExpertError
-    from alice_il.types import DataError
+    from alice_il.types import ConfigError, DataError, ExpertError
 
     errors: tuple[type[BaseException], ...] = (ConfigError, DataError, EnvError, SimulatorError, ExpertError)
     warnings.showwarning = _show_warning
@@ -957,18 +969,24 @@ def _noting_interrupts() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
+def _torch_threads() -> None:
+    """Torch's intra-op threads: ``$ALICE_IL_THREADS`` (checked by ``check_env_vars``), default 1.
+    Each command that computes calls this once its input has passed its checks: importing torch
+    takes seconds, and a refusal never imports it."""
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("ALICE_IL_THREADS") or 1))
+
+
 def _dispatch(a: argparse.Namespace, errors: tuple[type[BaseException], ...]) -> int:
     import sqlite3
 
-    import torch
-
-    from alice_il.experiments.runner import CellFailed
+    from alice_il.experiments.config import CellFailed
     from alice_il.experiments.validate import check_env_vars
     from alice_il.utils import interrupted_by_signal, one_line
 
     try:
         check_env_vars()
-        torch.set_num_threads(int(os.environ.get("ALICE_IL_THREADS") or 1))
         cmds = {"run": _cmd_run, "bench": _cmd_bench, "demos": _cmd_demos, "expert": _cmd_expert, "diagnose": _cmd_diagnose,
                 "algos": _cmd_algos, "results": _cmd_results, "leaderboard": _cmd_leaderboard}
         return cmds[a.cmd](a)

@@ -27,6 +27,11 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 
+class ExpertError(ValueError):
+    """An expert cannot be loaded, trained or queried; the message names the problem and the fix
+    (``alice_il.experts.ExpertError``; defined here, so a refusal is reported without importing one)."""
+
+
 class DataError(ValueError):
     """Raised when demonstration data is inconsistent; the message names the fix."""
 
@@ -78,6 +83,12 @@ def check_range(
     else:
         rng = kind
     raise ConfigError(f"{name} must be {rng}, got {value!r}" + (f"; {fix}" if fix else ""))
+
+
+#: A fit's returned weights and its input scaling (``algorithms.fit.FitConfig``, ``RunConfig``): here, below
+#: both, so checking a run's settings imports no learner (no torch).
+CHECKPOINTS = ("best-val", "final")
+STANDARDIZE = ("feature", "global", "none")
 
 
 def check_choice(name: str, value: Any, choices: Sequence[Any]) -> None:

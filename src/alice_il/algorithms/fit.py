@@ -29,10 +29,7 @@ from alice_il.policies import (
     new_policies,
     out_dim,
 )
-from alice_il.types import check_choice
-
-CHECKPOINTS = ("best-val", "final")
-STANDARDIZE = ("feature", "global", "none")
+from alice_il.types import CHECKPOINTS, STANDARDIZE, check_choice
 
 
 @dataclass(frozen=True)

@@ -9,12 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from alice_il.algorithms.fit import CHECKPOINTS, STANDARDIZE
 from alice_il.parse import coerce, from_dict, to_dict, type_hints
-from alice_il.types import ConfigError, check_choice, check_range
+from alice_il.types import CHECKPOINTS, STANDARDIZE, ConfigError, check_choice, check_range
 
 __all__ = [
-    "LIMITS", "ConfigError", "RunConfig", "check_choice", "check_preset_key", "check_range", "check_view", "from_dict",
+    "LIMITS", "CellFailed", "ConfigError", "RunConfig", "check_choice", "check_preset_key", "check_range", "check_view", "from_dict",
     "json_ready", "to_dict",
 ]
 
@@ -25,6 +24,19 @@ LIMITS = {
     "heldout": 100_000, "max_steps": 1_000_000, "history": 100, "hidden": 16_384, "layers": 32,
 }
 SEED_LIMIT = 2**31
+
+
+class CellFailed(Exception):
+    """A cell's computation failed after it started (not a refusal of its settings): ``str(e)`` is
+    one line naming the cell, its seeds and the cause; ``detail`` is the traceback, if any.
+    (Re-exported by ``runner``; here, so the CLI catches it without importing the runner.)"""
+
+    def __init__(self, line: str, detail: str = "") -> None:
+        super().__init__(line, detail)
+        self.line, self.detail = line, detail
+
+    def __str__(self) -> str:
+        return self.line
 LEARNER_HEADS = ("auto", "categorical", "deterministic", "gaussian")
 
 
@@ -128,6 +140,15 @@ class RunConfig:
     @property
     def effective_history(self) -> int:
         return max(1, self.history) if self.algo == "bc-h" else self.history
+
+
+def env_kwargs_of(cfg: RunConfig) -> dict[str, Any]:
+    """The keyword arguments ``cfg``'s env is made with: its ``env_kwargs``, and ``max_steps`` as
+    ``max_episode_steps``."""
+    kw = dict(cfg.env_kwargs)
+    if cfg.max_steps is not None:
+        kw["max_episode_steps"] = cfg.max_steps
+    return kw
 
 
 def check_view(hide: Any, hidden: Any, history: Any) -> None:

@@ -21,9 +21,11 @@ one machine type and torch build, with one thread per worker.
 from __future__ import annotations
 
 import ast
+import contextlib
 import functools
 import hashlib
 import importlib.metadata
+import json
 import platform
 from pathlib import Path
 from typing import Any
@@ -98,12 +100,75 @@ def _not_result_affecting(path: str) -> bool:
 @functools.cache
 def code_digest(algo: str | None = None, root: Path = PACKAGE) -> str:
     """16 hex digits over the source that can change a row of built-in algorithm ``algo`` (None or
-    a plug-in: every result-affecting file), the version and the library versions."""
+    a plug-in: every result-affecting file), the version and the library versions.
+
+    Memoised in the process, and on disk (``DIGEST_CACHE`` under the data folder, when it exists)
+    by the path, ``st_mtime_ns`` and size of every ``.py`` file under ``root`` and the versions: an
+    entry is used only while every one of those is unchanged, so a process whose sources are as
+    they were hashes nothing (and imports no algorithm)."""
+    versions = repr((__version__, sorted(library_versions().items())))
+    stats = _source_stats(root)
+    memo = _read_memo()
+    entry = memo.get(str(root))
+    if entry is not None and entry.get("stats") == stats and entry.get("versions") == versions:
+        digest = entry.get("digests", {}).get(str(algo))
+        if isinstance(digest, str):
+            return digest
+    else:
+        entry = {"stats": stats, "versions": versions, "digests": {}}
     h = hashlib.sha256()
     for f in algorithm_sources(algo, root):
         h.update(f.relative_to(root).as_posix().encode() + b"\0" + _normalised(f) + b"\0")
-    h.update(repr((__version__, sorted(library_versions().items()))).encode())
-    return h.hexdigest()[:16]
+    h.update(versions.encode())
+    digest = h.hexdigest()[:16]
+    if _source_stats(root) == stats:  # not edited while being hashed
+        entry["digests"][str(algo)] = digest
+        _write_memo({**memo, str(root): entry})
+    return digest
+
+
+#: The on-disk memo of ``code_digest`` (relative to the data folder).
+DIGEST_CACHE = Path("cache") / "code_digest.json"
+
+
+def _source_stats(root: Path) -> list[list[Any]]:
+    """``[path, st_mtime_ns, st_size]`` of every ``.py`` file under ``root``, sorted."""
+    out: list[list[Any]] = []
+    for f in sorted(root.rglob("*.py")):
+        st = f.stat()
+        out.append([f.relative_to(root).as_posix(), st.st_mtime_ns, st.st_size])
+    return out
+
+
+def _memo_path() -> Path | None:
+    from alice_il.utils import data_root
+
+    try:
+        root = data_root()
+    except ValueError:  # a data folder that cannot be resolved: no memo (the commands refuse it)
+        return None
+    return root / DIGEST_CACHE if root.is_dir() else None
+
+
+def _read_memo() -> dict[str, Any]:
+    path = _memo_path()
+    try:
+        memo = json.loads(path.read_text()) if path is not None and path.is_file() else {}
+    except (OSError, ValueError):  # unreadable or torn: computed again, and rewritten
+        return {}
+    return memo if isinstance(memo, dict) else {}
+
+
+def _write_memo(memo: dict[str, Any]) -> None:
+    """Best effort: a read-only or full data folder only costs the next process the hashing."""
+    from alice_il.utils import atomic_write_text
+
+    path = _memo_path()
+    if path is None:
+        return
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(exist_ok=True)
+        atomic_write_text(path, json.dumps(memo))
 
 
 def algorithm_sources(algo: str | None, root: Path = PACKAGE) -> list[Path]:

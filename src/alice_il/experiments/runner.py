@@ -21,7 +21,7 @@ from alice_il.algorithms.bc import BCConfig
 from alice_il.algorithms.fit import FitConfig
 from alice_il.data import Noise, RandomPolicy, collect_demos
 from alice_il.envs import Space, make, space_of, supports_state
-from alice_il.experiments.config import ConfigError, RunConfig, json_ready, to_dict
+from alice_il.experiments.config import CellFailed, ConfigError, RunConfig, env_kwargs_of, json_ready, to_dict
 from alice_il.experiments.logs import write_history
 from alice_il.experiments.provenance import code_digest, demos_digest, module_digest, platform_info
 from alice_il.experiments.store import Store, row_digest
@@ -50,18 +50,6 @@ def eval_seed(seed: int) -> int:
 
 #: Base reset seed of the episodes the expert and random reference returns are measured on.
 REFERENCE_SEED = seeds.reset_seed(0, "reference")
-
-
-class CellFailed(Exception):
-    """A cell's computation failed after it started (not a refusal of its settings): ``str(e)`` is
-    one line naming the cell, its seeds and the cause; ``detail`` is the traceback, if any."""
-
-    def __init__(self, line: str, detail: str = "") -> None:
-        super().__init__(line, detail)
-        self.line, self.detail = line, detail
-
-    def __str__(self) -> str:
-        return self.line
 
 
 def cell_label(cfg: RunConfig, seeds: Sequence[int] | None = None) -> str:
@@ -171,13 +159,6 @@ def env_has_state(env_id: str, env_kwargs: dict[str, Any]) -> bool:
         return supports_state(env)
     finally:
         env.close()
-
-
-def env_kwargs_of(cfg: RunConfig) -> dict[str, Any]:
-    kw = dict(cfg.env_kwargs)
-    if cfg.max_steps is not None:
-        kw["max_episode_steps"] = cfg.max_steps
-    return kw
 
 
 def row_key(config: dict[str, Any], code: str, expert: str | None, plugins: dict[str, str | None] | None = None) -> str:

@@ -24,9 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from alice_il.envs import Space, check_env, has_time_limit, make, space_of, state_size
-from alice_il.experiments.config import SEED_LIMIT, ConfigError, RunConfig, check_range
+from alice_il.experiments.config import SEED_LIMIT, ConfigError, RunConfig, check_range, env_kwargs_of
 from alice_il.experiments.store import Store, default_path
-from alice_il.experts.load import split_spec, trust_pickle
 from alice_il.utils import data_root, inside_data, make_dir
 
 #: Environment variables holding positive integers, with their upper bounds.
@@ -89,10 +88,32 @@ def check_learner(hide: Sequence[int], hidden: Sequence[int], history: int, head
 
 def trust_expert(spec: str | None) -> None:
     """``--trust-pickle``: allow the SB3 zip (and VecNormalize file) named by ``spec`` to be unpickled."""
+    from alice_il.experts.load import split_spec, trust_pickle
+
     if spec:
         model, vn = split_spec(spec)
         if model.endswith(".zip"):
             trust_pickle(model, *([vn] if vn else []))
+
+
+def check_view_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any] | None = None
+                  ) -> tuple[Space, int | None]:
+    """The part of ``check_cell`` that imports no learner (no torch), so a bad env, horizon or view
+    is refused in a second: the seeds, the env (made and probed) and the learner's view of it.
+    A plug-in algorithm is imported first: its module may register the env it runs on."""
+    from alice_il.algorithms import api
+
+    cache = {} if cache is None else cache
+    if ":" in cfg.algo:
+        api.resolve(cfg.algo)
+    check_seeds(seeds)
+    kw = env_kwargs_of(cfg)
+    task_key = json.dumps([cfg.env, kw], sort_keys=True, default=str)
+    if task_key not in cache:
+        cache[task_key] = check_task(cfg.env, kw)
+    space, state_dim = cache[task_key]
+    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")
+    return space, state_dim
 
 
 def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = None,
@@ -102,18 +123,13 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
     (given ``store``) that the results store is writable. ``cache`` shares env / expert checks
     between the cells of a suite."""
     from alice_il.algorithms import api
+
+    cache = {} if cache is None else cache
+    space, state_dim = check_view_of(cfg, seeds, cache)
+    api.resolve(cfg.algo)  # an unknown algorithm; the built-ins import torch, so after the checks that need none
     from alice_il.experiments import runner
     from alice_il.experts import load_expert
 
-    cache = {} if cache is None else cache
-    api.resolve(cfg.algo)  # unknown algorithm, or a plug-in that does not import
-    check_seeds(seeds)
-    kw = runner.env_kwargs_of(cfg)
-    task_key = json.dumps([cfg.env, kw], sort_keys=True, default=str)
-    if task_key not in cache:
-        cache[task_key] = check_task(cfg.env, kw)
-    space, state_dim = cache[task_key]
-    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")
     expert_key = json.dumps(["expert", cfg.env, cfg.expert])
     if expert_key not in cache:
         cache[expert_key] = load_expert(cfg.expert, cfg.env)

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from alice_il.envs import Space, make
+from alice_il.types import ExpertError
 
 Forward = Callable[[np.ndarray], np.ndarray]
 
@@ -54,10 +55,6 @@ TORCH_ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "sigmoid": torch.sigmoid,
     "identity": lambda x: x,
 }
-
-
-class ExpertError(ValueError):
-    """An expert cannot be loaded, trained or queried; the message names the problem and the fix."""
 
 
 @dataclass(frozen=True)
