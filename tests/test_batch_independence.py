@@ -226,3 +226,33 @@ def test_a_members_product_does_not_depend_on_the_batch_size(layer: str) -> None
             bad += [(S, M, K, N, transposed) for S in (1, 2)
                     if not all(torch.equal(x, y) for x, y in zip(member0(S, M, K, N, transposed), ref))]
     assert not bad, f"a member's product depends on the batch size at (S, M, K, N, transposed) = {bad}"
+
+
+def test_a_suite_split_into_jobs_of_k_seeds_stores_the_rows_of_one_job(tmp_path: Any, monkeypatch: Any) -> None:
+    """``bench --seeds-per-job K`` (local backend, in this process): jobs of 1 and of 2 seeds give
+    the rows of one job per cell, and the jobs are really split (the runner sees those groups)."""
+    from alice_il.experiments.bench import run_suite
+    from alice_il.experiments.store import Store
+
+    suite = tmp_path / "split.toml"
+    suite.write_text('description = "split"\nseeds = 3\n[defaults]\ndemos = 2\nsteps = 30\neval_episodes = 1\n'
+                     'heldout = 1\nnoise = 0.2\n[[grid]]\nenv = "CartPole-v1"\nalgo = "bc"\nhidden = [[8], [16]]\n')
+    groups: list[tuple[tuple[int, ...], list[int]]] = []
+    real = runner.run_cell
+
+    def spy(cfg: RunConfig, seeds: list[int], **kw: Any) -> Any:
+        groups.append((cfg.hidden, list(seeds)))
+        return real(cfg, seeds, **kw)
+
+    monkeypatch.setattr(runner, "run_cell", spy)
+    rows = {}
+    for k in (None, 1, 2):
+        monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / f"data-{k}"))
+        store = Store()
+        run_suite(str(suite), out=tmp_path / f"out-{k}", progress=False, workers=1, store=store, seeds_per_job=k)
+        rows[k] = {(str(r["config"]["hidden"]), r["seed"]): r for r in store.rows("split")}
+        store.close()
+    assert len(rows[None]) == 6 and rows[1].keys() == rows[2].keys() == rows[None].keys()
+    for k in (1, 2):
+        assert {key: runner.same_results(r, rows[None][key]) for key, r in rows[k].items()} == dict.fromkeys(rows[k], [])
+    assert sorted(g for h, g in groups if h == (8,)) == [[0], [0, 1], [0, 1, 2], [1], [2], [2]]

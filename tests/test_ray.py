@@ -63,7 +63,8 @@ def _non_loopback_sockets(procs: list[Any]) -> list[str]:
 
 def test_ray_rows_equal_local_rows(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The bench path starts its own local Ray: every process of it is on loopback, and none is left
-    once the suite is done."""
+    once the suite is done. On Ray each seed is its own job (``seeds_per_job=1``), locally each cell
+    is one: the rows are the same."""
     suite = tmp_path / "tiny.toml"
     suite.write_text(SUITE)
     seen: dict[str, Any] = {}
@@ -87,7 +88,7 @@ def test_ray_rows_equal_local_rows(tmp_path: Path, monkeypatch: pytest.MonkeyPat
         monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / f"data-{backend}"))
         store = Store()
         out = run_suite(str(suite), out=tmp_path / backend, progress=False, workers=workers, backend=backend,
-                        store=store)
+                        store=store, seeds_per_job=1 if backend == "ray" else None)  # 9 jobs on Ray, 3 locally
         assert len(store.rows("tiny")) == 9  # 3 cells x 3 seeds, written once by the driver
         store.close()
         tables[backend] = _table(out)

@@ -209,6 +209,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="local worker processes for the suite's cells (default: $ALICE_IL_WORKERS or one per core)")
     b.add_argument("--no-batch-seeds", action="store_true",
                    help="train each seed on its own instead of one batched model per cell (slower; for checking)")
+    b.add_argument("--seeds-per-job", type=int, default=None, metavar="K",
+                   help="split each cell's seeds into jobs of K seeds (trained as one batched model each; default: "
+                        "one job per cell), e.g. 1 to spread a cell over a cluster; rows are the same either way")
     b.add_argument("--report-only", action="store_true",
                    help="write the report from the rows already stored; run nothing (lists the missing cells)")
     b.add_argument("--reuse-stale", action="store_true",
@@ -520,7 +523,7 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     try:
         out = run_suite(a.suite, seeds=a.seeds, seed_start=a.seed_start, out=a.out, overrides=overrides,
                         progress=not a.quiet, workers=a.workers, batch_seeds=not a.no_batch_seeds,
-                        report_only=a.report_only, store=store, reuse_stale=a.reuse_stale, backend=a.backend,
+                        seeds_per_job=a.seeds_per_job, report_only=a.report_only, store=store, reuse_stale=a.reuse_stale, backend=a.backend,
                         address=a.address, retry_failed=a.retry_failed, cell_timeout=a.cell_timeout,
                         only_algos=a.algo)
     except SuiteFailed as e:

@@ -39,6 +39,7 @@ def run_suite(
     progress: bool = True,
     workers: int | None = None,
     batch_seeds: bool = True,
+    seeds_per_job: int | None = None,
     report_only: bool = False,
     reuse_stale: bool = False,
     backend: str = "local",
@@ -58,7 +59,9 @@ def run_suite(
     loopback for the run). A bad or unreachable address fails before any work. This process alone
     writes the store, committing each job's seeds in one transaction as it finishes, so an
     interrupted suite resumes where it stopped. Rows do not depend on the backend, ``workers`` or
-    the batching. A job being computed by another live ``bench`` process (a claim in the store)
+    the batching. ``seeds_per_job`` K splits each cell's missing seeds into jobs of at most K
+    (default: one job per cell), so a cluster's wall time is not bounded by its longest cell; a
+    seed's row is the same however its cell's seeds are split. A job being computed by another live ``bench`` process (a claim in the store)
     is not computed again: this run waits for its rows.
     ``report_only`` writes the report from the rows already stored and runs nothing; the report
     then lists the cells still missing.
@@ -97,6 +100,7 @@ def run_suite(
     if retry_failed and report_only:
         raise ConfigError("--retry-failed runs the failed jobs and --report-only runs nothing: give one of them")
     timeout = _timeout(suite.cell_timeout, cell_timeout, backend)
+    per_job = _per_job(seeds_per_job, batch_seeds)
     big = progress and len(suite.cells) * len(seed_list) >= BIG_SUITE
     check_suite(suite, seed_list, store, workers, write=not report_only)  # every cell, before the first runs
     out_dir = report_dir(suite.name, out)
@@ -126,7 +130,7 @@ def run_suite(
                    "nothing to re-run", file=sys.stderr)
     jobs = [Job(pc.cfg, tuple(group), _cached_refs(store, pc.cfg), log_root)
             for pc in plan if computed is None or id(pc.cfg) in computed
-            for group in _groups(pc.missing(failed_before), batch_seeds)]
+            for group in _groups(pc.missing(failed_before), per_job)]
     if computed is not None:
         n_rows = sum(len(j.seeds) for j in jobs)
         tqdm.write(f"suite {suite.name}: computing {n_rows} rows in {len(computed)} cells ({', '.join(dict.fromkeys(only_algos or []))}); "
@@ -272,10 +276,21 @@ class _Cell:
         return stable_hash(sorted(self.keys[s] for s in seeds), n=20)
 
 
-def _groups(seeds: list[int], batch: bool) -> list[list[int]]:
-    if not seeds:
-        return []
-    return [seeds] if batch else [[s] for s in seeds]
+def _per_job(seeds_per_job: int | None, batch_seeds: bool) -> int | None:
+    """Seeds per job: ``--seeds-per-job`` (checked), 1 without batching, None for a cell's all."""
+    if seeds_per_job is None:
+        return None if batch_seeds else 1
+    check_range("--seeds-per-job", seeds_per_job, 1, None, integer=True, fix="the seeds one job trains together")
+    if not batch_seeds:
+        raise ConfigError("--seeds-per-job splits a cell's seeds into batched jobs and --no-batch-seeds runs each "
+                          "seed alone: give one of them")
+    return seeds_per_job
+
+
+def _groups(seeds: list[int], per_job: int | None) -> list[list[int]]:
+    """A cell's seeds as jobs of ``per_job`` seeds (the last may be shorter); None: one job."""
+    k = per_job or max(1, len(seeds))
+    return [seeds[i:i + k] for i in range(0, len(seeds), k)]
 
 
 def _cached_refs(store: Store, cfg: RunConfig) -> tuple[float, float] | None:
