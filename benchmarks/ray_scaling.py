@@ -3,8 +3,10 @@
 Runs a small suite (N single-cell jobs: CartPole BC with N learner sizes, 3 seeds each) twice
 from fresh data folders — once with ``--backend local --workers W`` and once with ``--backend
 ray`` on a local Ray started on loopback with W CPUs — and prints the scaling efficiency
-(local wall / Ray wall, Ray's start-up excluded and included) and Ray's overhead per job. The
-rows are checked to be identical. With ``--extrapolate SUITE`` it also estimates the wall time
+(local wall / Ray wall, Ray's start-up excluded and included) and Ray's overhead per job
+(the extra wall time per job, times the workers), with its ratio to the 1 s target. Then it runs
+the suite on Ray again split into one job per seed (``--seeds-per-job 1``, fresh data folder) and
+prints the same figures for those jobs. The rows of all three runs are checked to be identical. With ``--extrapolate SUITE`` it also estimates the wall time
 of SUITE on a cluster of ``--cpus`` CPUs from that suite's job times (read from the results
 store, i.e. a finished ``alice-il bench SUITE``): makespan ≈ max(longest job, Σ jobs / cpus)
 plus the measured per-job overhead, a lower bound that assumes perfect packing.
@@ -28,19 +30,35 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+#: Seeds per cell (one job per cell, or one per seed with ``--seeds-per-job 1``).
+SEEDS = 3
+
+
+def _results(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows without their timing columns, in one order (jobs of one seed finish in any order)."""
+    keep = [{k: v for k, v in r.items() if k != "group_train_s"} for r in rows]
+    return sorted(keep, key=lambda r: json.dumps(r, sort_keys=True))
+
 
 def suite_text(n_jobs: int) -> str:
     sizes = ", ".join(f"[{16 + i}]" for i in range(n_jobs))
-    return ('description = "ray scaling"\nseeds = 3\n[defaults]\ndemos = 5\nsteps = 3000\neval_episodes = 5\n'
+    return (f'description = "ray scaling"\nseeds = {SEEDS}\n[defaults]\ndemos = 5\nsteps = 3000\neval_episodes = 5\n'
             f'heldout = 1\n[[grid]]\nenv = "CartPole-v1"\nalgo = "bc"\nhidden = [{sizes}]\n')
 
 
-def timed_suite(suite: Path, root: Path, backend: str, workers: int) -> tuple[float, list[dict[str, Any]]]:
+#: Ray's overhead per job may be at most this (seconds; issue #46).
+OVERHEAD_TARGET_S = 1.0
+
+
+def timed_suite(suite: Path, root: Path, backend: str, workers: int,
+                seeds_per_job: int | None = None) -> tuple[float, list[dict[str, Any]]]:
     from alice_il.experiments.bench import run_suite
 
-    os.environ["ALICE_IL_DATA"] = str(root / backend)
+    name = backend if seeds_per_job is None else f"{backend}-{seeds_per_job}"
+    os.environ["ALICE_IL_DATA"] = str(root / name)
     t = time.perf_counter()
-    out = run_suite(str(suite), out=root / f"out-{backend}", progress=False, workers=workers, backend=backend)
+    out = run_suite(str(suite), out=root / f"out-{name}", progress=False, workers=workers, backend=backend,
+                    seeds_per_job=seeds_per_job)
     wall = time.perf_counter() - t
     rows = [{k: v for k, v in r.items() if k not in ("wall_s",)} for r in csv.DictReader((out / "results.csv").open())]
     return wall, rows
@@ -80,13 +98,19 @@ def main() -> None:
     with local_cluster(a.workers):  # the bench path's loopback cluster, started here to time its start-up
         startup = time.perf_counter() - t
         ray_wall, ray_rows = timed_suite(suite, root, "ray", a.workers)
+        split_wall, split_rows = timed_suite(suite, root, "ray", a.workers, seeds_per_job=1)
+    overhead = max(0.0, ray_wall - local_wall) * a.workers / a.jobs
+    split_jobs = a.jobs * SEEDS
+    split_overhead = max(0.0, split_wall - local_wall) * a.workers / split_jobs
     res: dict[str, Any] = {
         "jobs": a.jobs, "workers": a.workers, "local_wall_s": round(local_wall, 2), "ray_wall_s": round(ray_wall, 2),
         "ray_startup_s": round(startup, 2), "efficiency": round(local_wall / ray_wall, 3),
         "efficiency_with_startup": round(local_wall / (ray_wall + startup), 3),
-        "overhead_per_job_s": round(max(0.0, ray_wall - local_wall) * a.workers / a.jobs, 3),
-        "rows_identical": [{k: v for k, v in r.items() if k != "group_train_s"} for r in local_rows]
-        == [{k: v for k, v in r.items() if k != "group_train_s"} for r in ray_rows],
+        "overhead_per_job_s": round(overhead, 3), "overhead_target_ratio": round(overhead / OVERHEAD_TARGET_S, 3),
+        "split": {"seeds_per_job": 1, "jobs": split_jobs, "ray_wall_s": round(split_wall, 2),
+                  "efficiency": round(local_wall / split_wall, 3), "overhead_per_job_s": round(split_overhead, 3),
+                  "overhead_target_ratio": round(split_overhead / OVERHEAD_TARGET_S, 3)},
+        "rows_identical": _results(local_rows) == _results(ray_rows) == _results(split_rows),
     }
     if data_before is not None:
         os.environ["ALICE_IL_DATA"] = data_before

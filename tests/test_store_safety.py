@@ -567,10 +567,10 @@ def test_a_claim_with_a_heartbeat_from_the_future_is_taken_over(data, tmp_path, 
     (tmp_path / "t.toml").write_text(SUITE)
     assert _main(["bench", tmp_path / "t.toml", "--report-only"], capsys)[0] == 2  # no rows yet, no store made
     assert _main(RUN, capsys)[0] == 0  # the store exists
-    from alice_il.experiments import bench
+    from alice_il.experiments import bench, runner
 
     suite = bench.load_suite(str(tmp_path / "t.toml"))
-    keys = bench.cell_keys(suite.cells[0], suite.seeds)
+    keys = runner.cell_keys(suite.cells[0], suite.seeds)
     job = bench._Cell(suite.cells[0], keys).job_id(tuple(suite.seeds))
     with sqlite3.connect(data / "results.sqlite") as db:
         db.execute("INSERT INTO claims VALUES (?, 1, ?, ?)", (job, socket.gethostname(), time.time() + 86_400))

@@ -362,7 +362,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from alice_il.experiments.validate import (
         check_cell,
         check_data_dir,
-        check_view_of,
+        check_env_of,
         check_writable_dir,
         open_store,
         trust_expert,
@@ -401,13 +401,14 @@ def _cmd_run(a: argparse.Namespace) -> int:
     if a.cell_timeout is not None:
         check_range("--cell-timeout", a.cell_timeout, 0, MAX_CELL_TIMEOUT, lo_open=True,
                     fix="the seconds the cell may run, e.g. 3600")
-    check_view_of(cfg, [cfg.seed])  # a bad env or view, in a second (no torch)
+    check_env_of(cfg, [cfg.seed])  # a bad env or horizon, in a second (no torch)
     api.resolve(cfg.algo)  # an unknown algorithm, or a plug-in that does not import, before the store is opened
     # the runner imports torch: after the checks that need none
     from alice_il.experiments.backends import runs_user_code
     from alice_il.experiments.runner import cell_keys, run_cell, same_results
+    from alice_il.utils import set_torch_threads
 
-    _torch_threads()
+    set_torch_threads()
     store = None if a.no_store else open_store()
     key = cell_keys(cfg, [cfg.seed])[cfg.seed]
     before = store.get(key) if store else None
@@ -518,7 +519,6 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     from alice_il.experiments.bench import SuiteFailed, run_suite
 
     store = open_store(read_only=a.report_only)  # --report-only reads rows, never writes the store
-    _torch_threads()
     failed = None
     try:
         out = run_suite(a.suite, seeds=a.seeds, seed_start=a.seed_start, out=a.out, overrides=overrides,
@@ -609,9 +609,10 @@ def _migrate_results(a: argparse.Namespace) -> int:
     if a.where or a.csv or a.json or a.export or a.import_ or a.allow_unverified or a.current:
         raise ConfigError("results migrate takes --suite, --per-cell and --dry-run only")
     from alice_il.experiments import migrate
+    from alice_il.utils import set_torch_threads
 
     store = open_store(read_only=a.dry_run)
-    _torch_threads()
+    set_torch_threads()
     try:
         return migrate.run(store, a.suite, a.per_cell, a.dry_run)
     finally:
@@ -707,9 +708,10 @@ def _cmd_demos(a: argparse.Namespace) -> int:
         env_kwargs["max_episode_steps"] = a.max_steps
     out = check_out_file(a.out)
     space, _ = check_task(a.env, env_kwargs, "--max-steps")
-    _torch_threads()
     from alice_il.experts import load_expert
+    from alice_il.utils import set_torch_threads
 
+    set_torch_threads()
     expert = load_expert(_expert_spec(a, a.expert), a.env)
     noise = Noise(eps=a.noise) if space.discrete else Noise(sigma=a.noise)
     resolve_record_states(a.env, None, a.record_states or False)  # --record-states on an env without state: refuse now
@@ -823,7 +825,9 @@ def _cmd_diagnose(a: argparse.Namespace) -> int:
     check_learner(pcfg.hide, pcfg.hidden, pcfg.history, pcfg.head, space, "diagnose")
     if trajs is not None:
         check_trajectories(trajs, space, where=f"--demos {a.demos}", state_dim=state_dim)
-    _torch_threads()
+    from alice_il.utils import set_torch_threads
+
+    set_torch_threads()
     expert = load_expert(_expert_spec(a, a.expert or knobs.get("expert")), env_id)  # a preset may name its expert
     if trajs is None:
         noise = float(knobs.get("noise", 0.0))
@@ -854,7 +858,9 @@ def _cmd_expert(a: argparse.Namespace) -> int:
         print(json.dumps(experts.load_expert(_expert_spec(a, a.expert), a.env).card, indent=2))
         return 0
     check_range("--eval-episodes", a.eval_episodes, 1, LIMITS["eval_episodes"], integer=True)
-    _torch_threads()
+    from alice_il.utils import set_torch_threads
+
+    set_torch_threads()
     if a.expert_cmd == "export":
         from alice_il.experts.training.train import export_zip
 
@@ -970,15 +976,6 @@ def _noting_interrupts() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
-
-
-def _torch_threads() -> None:
-    """Torch's intra-op threads: ``$ALICE_IL_THREADS`` (checked by ``check_env_vars``), default 1.
-    Each command that computes calls this once its input has passed its checks: importing torch
-    takes seconds, and a refusal never imports it."""
-    import torch
-
-    torch.set_num_threads(int(os.environ.get("ALICE_IL_THREADS") or 1))
 
 
 def _dispatch(a: argparse.Namespace, errors: tuple[type[BaseException], ...]) -> int:

@@ -182,6 +182,16 @@ def format_exception(e: BaseException) -> str:
 
 #: Set when this process receives SIGINT (Ctrl-C) while the CLI runs: tells a real interrupt apart
 #: from a ``KeyboardInterrupt`` raised by code (a plug-in), which is that code's failure.
+def set_torch_threads() -> None:
+    """Torch's intra-op threads for work in this process: ``$ALICE_IL_THREADS`` (checked by
+    ``validate.check_env_vars``), default 1, as in every worker process. Called by each CLI command
+    that computes, once its input has passed its checks (importing torch takes seconds, and a
+    refusal never imports it), and by the local backend before a job it runs in this process."""
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("ALICE_IL_THREADS") or 1))
+
+
 INTERRUPTED = threading.Event()
 
 

@@ -32,9 +32,8 @@ from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
-from alice_il.experiments.config import ConfigError, RunConfig
-from alice_il.experiments.runner import CellFailed, cell_label
-from alice_il.utils import describe_exception, format_exception
+from alice_il.experiments.config import CellFailed, ConfigError, RunConfig
+from alice_il.utils import describe_exception, format_exception, set_torch_threads
 
 BACKENDS = ("local", "ray")
 OnDone = Callable[[int, list[dict[str, Any]]], None]
@@ -54,6 +53,8 @@ class Job:
 
 
 def job_label(job: Job) -> str:
+    from alice_il.experiments.runner import cell_label
+
     return cell_label(job.cell, job.seeds)
 
 
@@ -129,6 +130,7 @@ def run_local(jobs: Sequence[Job], on_done: OnDone, workers: int, *, timeout: fl
     fail = on_failed or _raise
     done = _split(on_done, fail)
     if workers <= 1 and not timeout and not any(runs_user_code(j.cell) for j in jobs):
+        set_torch_threads()  # the work, in this process, with a worker's threads
         for i, job in enumerate(jobs):
             done(i, compute(job))
         return

@@ -13,11 +13,9 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from alice_il.experiments.backends import Job, check_backend, compute, failure_of, run_jobs
-from alice_il.experiments.config import ConfigError, RunConfig, check_range, from_dict, to_dict
+from alice_il.experiments.config import CellFailed, ConfigError, RunConfig, check_range, from_dict, to_dict
 from alice_il.experiments.provenance import code_digest
 from alice_il.experiments.ray_backend import cluster_address
-from alice_il.experiments.report import markdown, plot, write_csv
-from alice_il.experiments.runner import CellFailed, cell_keys, cell_label, config_key, refs_key
 from alice_il.experiments.store import Store
 from alice_il.experiments.suites import MAX_CELL_TIMEOUT, SCALING, load_suite
 from alice_il.experiments.suites import seed_list as parse_seeds
@@ -109,6 +107,9 @@ def run_suite(
     if only_algos:
         _import_shipped(store, suite.name, reuse_stale)
     t0 = time.perf_counter()
+    # the runner imports the learner (torch): only after every argument check
+    from alice_il.experiments.runner import cell_keys
+
     plan = [_Cell(c, cell_keys(c, seed_list))
             for c in tqdm(suite.cells, desc=f"suite {suite.name}: row keys", disable=None if big else True, leave=False)]
     for pc in plan:
@@ -174,6 +175,7 @@ def join_cells(cells: list[RunConfig], algos: list[str]) -> tuple[list[RunConfig
     runs gets its own cells; any other (a plug-in) runs at its defaults on every setting where the
     suite runs ``bc`` (the baseline of every comparison; every setting if the suite has no BC)."""
     from alice_il.algorithms import api
+    from alice_il.experiments.runner import config_key
 
     mine: list[RunConfig] = []
     for algo in dict.fromkeys(algos):
@@ -190,6 +192,7 @@ def _import_shipped(store: Store, suite: str, reuse_stale: bool) -> None:
     """Add the suite's shipped reference rows to ``store`` (verified; stored rows are kept) and say
     which of them the installed code would not reproduce."""
     from alice_il.experiments import shipped
+    from alice_il.experiments.runner import cell_label
     from alice_il.experiments.store import import_rows
 
     entries = shipped.entries(suite)
@@ -236,6 +239,8 @@ class SuiteFailed(Exception):
 
 def _store_rows(store: Store, job: Job, pc: _Cell, rows: list[dict[str, Any]], suite: str) -> None:
     """A finished job's rows into the store (one transaction; clears the keys' failures) and the plan."""
+    from alice_il.experiments.runner import config_key, refs_key
+
     store.put_many([(pc.keys[r["seed"]], config_key(r["config"]), r["config"], r) for r in rows], suite)
     store.release([pc.job_id(job.seeds)])
     if rows:
@@ -246,6 +251,8 @@ def _store_rows(store: Store, job: Job, pc: _Cell, rows: list[dict[str, Any]], s
 
 
 def _store_failure(store: Store, job: Job, pc: _Cell, error: CellFailed, suite: str) -> None:
+    from alice_il.experiments.runner import cell_label
+
     store.put_failure([pc.keys[s] for s in job.seeds], suite, pc.job_id(job.seeds), cell_label(job.cell), error.line,
                       error.detail)
     store.release([pc.job_id(job.seeds)])
@@ -260,6 +267,8 @@ class _Cell:
     rows: dict[int, dict[str, Any]] = field(default_factory=dict)
 
     def lookup(self, store: Store, reuse_stale: bool) -> None:
+        from alice_il.experiments.runner import config_key
+
         for s, k in self.keys.items():
             row = store.get(k)
             if row is None and reuse_stale:
@@ -294,7 +303,7 @@ def _groups(seeds: list[int], per_job: int | None) -> list[list[int]]:
 
 
 def _cached_refs(store: Store, cfg: RunConfig) -> tuple[float, float] | None:
-    from alice_il.experiments.runner import _expert_digest_of
+    from alice_il.experiments.runner import _expert_digest_of, refs_key
 
     got = store.ref(refs_key(cfg, _expert_digest_of(cfg.expert, cfg.env)))
     return None if not got else (float(got[0]), float(got[1]))
@@ -365,6 +374,9 @@ def _await_others(store: Store, theirs: list[Job], by_cell: dict[int, _Cell], su
 
 def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: bool = False,
                   wall_s: float | None = None, failed: list[CellFailed] | None = None) -> Path:
+    from alice_il.experiments.report import markdown, plot, write_csv
+    from alice_il.experiments.runner import cell_label
+
     rows = [pc.rows[s] for pc in plan for s in pc.keys if s in pc.rows]
     missing = [f"- {cell_label(pc.cfg)}: {len(pc.rows)}/{len(pc.keys)} seeds" for pc in plan
                if len(pc.rows) < len(pc.keys)]

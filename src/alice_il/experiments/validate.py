@@ -96,10 +96,10 @@ def trust_expert(spec: str | None) -> None:
             trust_pickle(model, *([vn] if vn else []))
 
 
-def check_view_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any] | None = None
-                  ) -> tuple[Space, int | None]:
-    """The part of ``check_cell`` that imports no learner (no torch), so a bad env, horizon or view
-    is refused in a second: the seeds, the env (made and probed) and the learner's view of it.
+def check_env_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any] | None = None
+                 ) -> tuple[Space, int | None]:
+    """The part of ``check_cell`` that imports no learner (no torch), so a bad env or horizon is
+    refused in a second: the seeds and the env (made and probed); its ``Space`` and state size.
     A plug-in algorithm is imported first: its module may register the env it runs on."""
     from alice_il.algorithms import api
 
@@ -111,9 +111,7 @@ def check_view_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, An
     task_key = json.dumps([cfg.env, kw], sort_keys=True, default=str)
     if task_key not in cache:
         cache[task_key] = check_task(cfg.env, kw)
-    space, state_dim = cache[task_key]
-    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")
-    return space, state_dim
+    return cache[task_key]  # type: ignore[no-any-return]
 
 
 def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = None,
@@ -125,7 +123,8 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
     from alice_il.algorithms import api
 
     cache = {} if cache is None else cache
-    space, state_dim = check_view_of(cfg, seeds, cache)
+    space, state_dim = check_env_of(cfg, seeds, cache)
+    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")  # imports the policies (torch)
     api.resolve(cfg.algo)  # an unknown algorithm; the built-ins import torch, so after the checks that need none
     from alice_il.experiments import runner
     from alice_il.experts import load_expert
