@@ -6,7 +6,9 @@ measured in the same run, so a loaded machine shows in the baselines too. Prints
 its seconds, ``ratio`` = seconds / 1.5 (≤ 1 meets the target) and ``over_pass`` = seconds minus
 the interpreter's; each command must exit 2 (a refusal) or 0 (``--help``), else the script fails.
 
-    python benchmarks/cli_startup.py [--repeat 3] [--json]
+    python benchmarks/cli_startup.py [--repeat 3] [--src OTHER_CHECKOUT/src] [--json]
+
+``--src`` times another checkout's package (e.g. before a change) with the same cases.
 """
 
 from __future__ import annotations
@@ -60,10 +62,12 @@ def timed(argv: list[str], env: dict[str, str], repeat: int, code: int | None) -
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3, help="runs per command (the best is reported)")
+    ap.add_argument("--src", default=str(Path(__file__).resolve().parents[1] / "src"),
+                    help="the source folder whose alice_il is timed (default: this checkout's)")
     ap.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     a = ap.parse_args()
     py = sys.executable
-    src = str(Path(__file__).resolve().parents[1] / "src")
+    src = a.src
     with tempfile.TemporaryDirectory() as tmp:
         base = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", ""),
                 "ALICE_IL_DATA": str(Path(tmp) / "data")}

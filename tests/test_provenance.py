@@ -82,6 +82,37 @@ def test_every_row_records_its_provenance(tmp_path: Path, capsys: pytest.Capture
     capsys.readouterr()
 
 
+def test_code_digest_is_kept_on_disk_only_while_every_source_file_is_unchanged(tmp_path: Path,
+                                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """The memo under the data folder is read while each file's path, mtime_ns and size are as
+    recorded (a forged entry is then believed: proof it is read), and never once any of them moves."""
+    root = tmp_path / "pkg"
+    (root / "sub").mkdir(parents=True)
+    (root / "a.py").write_text("X = 1\n")
+    (root / "sub" / "__init__.py").write_text("Y = 2\n")
+    digest = provenance.code_digest.__wrapped__
+    monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "no-data-folder"))
+    fresh = digest(None, root)  # no data folder: computed, nothing written
+    assert not (tmp_path / "no-data-folder").exists()
+    data = tmp_path / "data"
+    data.mkdir()
+    monkeypatch.setenv("ALICE_IL_DATA", str(data))
+    assert digest(None, root) == fresh
+    memo_file = data / provenance.DIGEST_CACHE
+    memo = json.loads(memo_file.read_text())
+    assert memo[str(root)]["digests"] == {"None": fresh}
+    memo[str(root)]["digests"]["None"] = "forged"
+    memo_file.write_text(json.dumps(memo))
+    assert digest(None, root) == "forged"
+    st = (root / "a.py").stat()
+    os.utime(root / "a.py", ns=(st.st_atime_ns, st.st_mtime_ns + 1))  # same text, another mtime
+    assert digest(None, root) == fresh
+    memo_file.write_text("{torn")
+    (root / "a.py").write_text("X = 10\n")  # same mtime possible on a coarse clock: the size differs
+    changed = digest(None, root)
+    assert changed != fresh and json.loads(memo_file.read_text())[str(root)]["digests"] == {"None": changed}
+
+
 def test_code_digest_follows_result_affecting_source(tmp_path: Path) -> None:
     root = tmp_path / "alice_il"
     shutil.copytree(provenance.PACKAGE, root, ignore=shutil.ignore_patterns("__pycache__", "zoo"))

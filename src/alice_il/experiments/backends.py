@@ -311,6 +311,8 @@ def _worker_init(parent: int) -> None:
     import torch
     from tqdm import tqdm
 
+    from alice_il.experiments import runner  # noqa: F401 (imported before a job's clock starts)
+
     torch.set_num_threads(1)
     tqdm.set_lock(threading.RLock())
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
