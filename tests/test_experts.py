@@ -65,8 +65,8 @@ def test_shipped_experts_load_without_sb3() -> None:
         "print(sorted(m for m in sys.modules if m.startswith('alice_il.experts.training.')))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    # neither SB3 nor the trainer is imported; the recipe tables are (alice_il.experts.RECIPES)
-    assert out.stdout.strip().splitlines()[-2:] == ["[]", "['alice_il.experts.training.recipes']"]
+    # neither SB3 nor the trainer is imported, nor the recipe tables (alice_il.experts.RECIPES, imported when named)
+    assert out.stdout.strip().splitlines()[-2:] == ["[]", "[]"]
 
 
 @pytest.mark.parametrize("env_id", BENCHMARK)
