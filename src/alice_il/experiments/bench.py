@@ -13,11 +13,9 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from alice_il.experiments.backends import Job, check_backend, compute, failure_of, run_jobs
-from alice_il.experiments.config import ConfigError, RunConfig, check_range, from_dict, to_dict
+from alice_il.experiments.config import CellFailed, ConfigError, RunConfig, check_range, from_dict, to_dict
 from alice_il.experiments.provenance import code_digest
 from alice_il.experiments.ray_backend import cluster_address
-from alice_il.experiments.report import markdown, plot, write_csv
-from alice_il.experiments.runner import CellFailed, cell_keys, cell_label, config_key, refs_key
 from alice_il.experiments.store import Store
 from alice_il.experiments.suites import MAX_CELL_TIMEOUT, SCALING, load_suite
 from alice_il.experiments.suites import seed_list as parse_seeds
@@ -39,6 +37,7 @@ def run_suite(
     progress: bool = True,
     workers: int | None = None,
     batch_seeds: bool = True,
+    seeds_per_job: int | None = None,
     report_only: bool = False,
     reuse_stale: bool = False,
     backend: str = "local",
@@ -58,7 +57,9 @@ def run_suite(
     loopback for the run). A bad or unreachable address fails before any work. This process alone
     writes the store, committing each job's seeds in one transaction as it finishes, so an
     interrupted suite resumes where it stopped. Rows do not depend on the backend, ``workers`` or
-    the batching. A job being computed by another live ``bench`` process (a claim in the store)
+    the batching. ``seeds_per_job`` K splits each cell's missing seeds into jobs of at most K
+    (default: one job per cell), so a cluster's wall time is not bounded by its longest cell; a
+    seed's row is the same however its cell's seeds are split. A job being computed by another live ``bench`` process (a claim in the store)
     is not computed again: this run waits for its rows.
     ``report_only`` writes the report from the rows already stored and runs nothing; the report
     then lists the cells still missing.
@@ -97,6 +98,7 @@ def run_suite(
     if retry_failed and report_only:
         raise ConfigError("--retry-failed runs the failed jobs and --report-only runs nothing: give one of them")
     timeout = _timeout(suite.cell_timeout, cell_timeout, backend)
+    per_job = _per_job(seeds_per_job, batch_seeds)
     big = progress and len(suite.cells) * len(seed_list) >= BIG_SUITE
     check_suite(suite, seed_list, store, workers, write=not report_only)  # every cell, before the first runs
     out_dir = report_dir(suite.name, out)
@@ -105,6 +107,9 @@ def run_suite(
     if only_algos:
         _import_shipped(store, suite.name, reuse_stale)
     t0 = time.perf_counter()
+    # the runner imports the learner (torch): only after every argument check
+    from alice_il.experiments.runner import cell_keys
+
     plan = [_Cell(c, cell_keys(c, seed_list))
             for c in tqdm(suite.cells, desc=f"suite {suite.name}: row keys", disable=None if big else True, leave=False)]
     for pc in plan:
@@ -126,7 +131,7 @@ def run_suite(
                    "nothing to re-run", file=sys.stderr)
     jobs = [Job(pc.cfg, tuple(group), _cached_refs(store, pc.cfg), log_root)
             for pc in plan if computed is None or id(pc.cfg) in computed
-            for group in _groups(pc.missing(failed_before), batch_seeds)]
+            for group in _groups(pc.missing(failed_before), per_job)]
     if computed is not None:
         n_rows = sum(len(j.seeds) for j in jobs)
         tqdm.write(f"suite {suite.name}: computing {n_rows} rows in {len(computed)} cells ({', '.join(dict.fromkeys(only_algos or []))}); "
@@ -170,6 +175,7 @@ def join_cells(cells: list[RunConfig], algos: list[str]) -> tuple[list[RunConfig
     runs gets its own cells; any other (a plug-in) runs at its defaults on every setting where the
     suite runs ``bc`` (the baseline of every comparison; every setting if the suite has no BC)."""
     from alice_il.algorithms import api
+    from alice_il.experiments.runner import config_key
 
     mine: list[RunConfig] = []
     for algo in dict.fromkeys(algos):
@@ -186,6 +192,7 @@ def _import_shipped(store: Store, suite: str, reuse_stale: bool) -> None:
     """Add the suite's shipped reference rows to ``store`` (verified; stored rows are kept) and say
     which of them the installed code would not reproduce."""
     from alice_il.experiments import shipped
+    from alice_il.experiments.runner import cell_label
     from alice_il.experiments.store import import_rows
 
     entries = shipped.entries(suite)
@@ -232,6 +239,8 @@ class SuiteFailed(Exception):
 
 def _store_rows(store: Store, job: Job, pc: _Cell, rows: list[dict[str, Any]], suite: str) -> None:
     """A finished job's rows into the store (one transaction; clears the keys' failures) and the plan."""
+    from alice_il.experiments.runner import config_key, refs_key
+
     store.put_many([(pc.keys[r["seed"]], config_key(r["config"]), r["config"], r) for r in rows], suite)
     store.release([pc.job_id(job.seeds)])
     if rows:
@@ -242,6 +251,8 @@ def _store_rows(store: Store, job: Job, pc: _Cell, rows: list[dict[str, Any]], s
 
 
 def _store_failure(store: Store, job: Job, pc: _Cell, error: CellFailed, suite: str) -> None:
+    from alice_il.experiments.runner import cell_label
+
     store.put_failure([pc.keys[s] for s in job.seeds], suite, pc.job_id(job.seeds), cell_label(job.cell), error.line,
                       error.detail)
     store.release([pc.job_id(job.seeds)])
@@ -256,6 +267,8 @@ class _Cell:
     rows: dict[int, dict[str, Any]] = field(default_factory=dict)
 
     def lookup(self, store: Store, reuse_stale: bool) -> None:
+        from alice_il.experiments.runner import config_key
+
         for s, k in self.keys.items():
             row = store.get(k)
             if row is None and reuse_stale:
@@ -272,14 +285,25 @@ class _Cell:
         return stable_hash(sorted(self.keys[s] for s in seeds), n=20)
 
 
-def _groups(seeds: list[int], batch: bool) -> list[list[int]]:
-    if not seeds:
-        return []
-    return [seeds] if batch else [[s] for s in seeds]
+def _per_job(seeds_per_job: int | None, batch_seeds: bool) -> int | None:
+    """Seeds per job: ``--seeds-per-job`` (checked), 1 without batching, None for a cell's all."""
+    if seeds_per_job is None:
+        return None if batch_seeds else 1
+    check_range("--seeds-per-job", seeds_per_job, 1, None, integer=True, fix="the seeds one job trains together")
+    if not batch_seeds:
+        raise ConfigError("--seeds-per-job splits a cell's seeds into batched jobs and --no-batch-seeds runs each "
+                          "seed alone: give one of them")
+    return seeds_per_job
+
+
+def _groups(seeds: list[int], per_job: int | None) -> list[list[int]]:
+    """A cell's seeds as jobs of ``per_job`` seeds (the last may be shorter); None: one job."""
+    k = per_job or max(1, len(seeds))
+    return [seeds[i:i + k] for i in range(0, len(seeds), k)]
 
 
 def _cached_refs(store: Store, cfg: RunConfig) -> tuple[float, float] | None:
-    from alice_il.experiments.runner import _expert_digest_of
+    from alice_il.experiments.runner import _expert_digest_of, refs_key
 
     got = store.ref(refs_key(cfg, _expert_digest_of(cfg.expert, cfg.env)))
     return None if not got else (float(got[0]), float(got[1]))
@@ -350,6 +374,9 @@ def _await_others(store: Store, theirs: list[Job], by_cell: dict[int, _Cell], su
 
 def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: bool = False,
                   wall_s: float | None = None, failed: list[CellFailed] | None = None) -> Path:
+    from alice_il.experiments.report import markdown, plot, write_csv
+    from alice_il.experiments.runner import cell_label
+
     rows = [pc.rows[s] for pc in plan for s in pc.keys if s in pc.rows]
     missing = [f"- {cell_label(pc.cfg)}: {len(pc.rows)}/{len(pc.keys)} seeds" for pc in plan
                if len(pc.rows) < len(pc.keys)]
