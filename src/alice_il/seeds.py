@@ -47,6 +47,7 @@ STREAMS: dict[str, int] = {
     "plugin": 90,  # free for plug-in algorithms: rng(seed, "plugin", any ints)
     "dart-rollout": 91,  # DART's noisy demonstrations
     "gail": 92,  # GAIL's policy optimisation
+    "sqil": 93,  # SQIL's off-policy learner (SB3 seed: torch, NumPy, env resets)
 }
 
 _RESET_BITS = 31

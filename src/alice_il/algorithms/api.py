@@ -349,6 +349,7 @@ BUILTIN = (
     "alice_il.algorithms.alice.alice_fail",
     "alice_il.algorithms.alice.alice_cov_fail",
     "alice_il.algorithms.gail",
+    "alice_il.algorithms.sqil",
 )
 
 
