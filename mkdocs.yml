@@ -55,6 +55,7 @@ nav:
       - DAgger: algorithms/dagger.md
       - DART: algorithms/dart.md
       - GAIL: algorithms/gail.md
+      - SQIL: algorithms/sqil.md
       - alice (the default): algorithms/alice.md
       - ALICE-Cov: algorithms/alice-cov.md
       - ALICE-FAIL: algorithms/alice-fail.md

@@ -63,7 +63,7 @@ class SqilConfig:
     gamma: float = 0.99
     """Discount factor."""
     tau: float = 0.005
-    """Polyak rate of the target network(s), applied after every update."""
+    """Polyak rate of the target network(s): after every env step (discrete) or every update (SAC)."""
     train_freq: int = 1
     """Env steps between update phases."""
     gradient_steps: int = 1
