@@ -13,7 +13,13 @@ from gymnasium import spaces
 
 from alice_il.algorithms.api import TrainInputs, resolve
 from alice_il.algorithms.bc import BCConfig
-from alice_il.algorithms.sqil import SqilConfig, _DemoMixBuffer, demo_transitions, soft_bellman_loss, soft_value
+from alice_il.algorithms.sqil import (
+    DemoMixBuffer,
+    SqilConfig,
+    demo_transitions,
+    soft_bellman_loss,
+    soft_value,
+)
 from alice_il.data import collect_demos
 from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
@@ -97,7 +103,7 @@ def test_every_minibatch_is_half_demonstrations_with_reward_one() -> None:
     pcfg = PolicyConfig(hidden=(8,)).resolved(space)
     demo = demo_transitions([_traj(50, terminated=True)], pcfg, space, np.zeros(4, np.float32),
                             np.ones(4, np.float32))
-    buf = _DemoMixBuffer(100, spaces.Box(-np.inf, np.inf, (4,), np.float32), spaces.Discrete(2), device="cpu",
+    buf = DemoMixBuffer(100, spaces.Box(-np.inf, np.inf, (4,), np.float32), spaces.Discrete(2), device="cpu",
                          demo=demo)
     for i in range(10):
         o = np.full((1, 4), 100.0 + i, np.float32)

@@ -15,7 +15,7 @@ demonstration transitions with reward 1 and half the agent's own transitions wit
 
 Discrete actions use a small subclass of Stable-Baselines3's DQN (its loss replaced by the soft
 Bellman error, its ε-greedy exploration by Boltzmann sampling from exp(Q / α)); continuous ones
-Stable-Baselines3's SAC. Both read the mixed minibatches from ``_DemoMixBuffer``.
+Stable-Baselines3's SAC. Both read the mixed minibatches from ``DemoMixBuffer``.
 
 No expert queries: only the run's demonstrations and the simulator. The Q-network (and SAC's
 actor) sees the run's observation view, as GAIL's PPO does (the same env wrapper and policy
@@ -41,8 +41,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from alice_il import seeds as streams
 from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.gail import GailPolicy, _view_env
-from alice_il.policies import PolicyConfig, features
 from alice_il.envs import Space
+from alice_il.policies import PolicyConfig, features
 from alice_il.types import Trajectory, check_range, flatten, previous_actions
 
 
@@ -119,7 +119,7 @@ def demo_transitions(demos: list[Trajectory], pcfg: PolicyConfig, space: Space, 
                            np.concatenate(dones).astype(np.float32))
 
 
-class _DemoMixBuffer(ReplayBuffer):
+class DemoMixBuffer(ReplayBuffer):
     """SB3's replay buffer of the agent's transitions whose every sample is ``batch_size // 2``
     demonstration transitions with reward 1 followed by the rest from the agent with reward 0.
     Demonstration rows are drawn with NumPy's global generator, as SB3 draws its own (seeded by
@@ -218,7 +218,7 @@ def _model(task: TrainInputs, member: Member, cfg: SqilConfig, venv: DummyVecEnv
     common: dict[str, Any] = dict(
         learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
         batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,
-        gradient_steps=cfg.gradient_steps, replay_buffer_class=_DemoMixBuffer, replay_buffer_kwargs={"demo": demo},
+        gradient_steps=cfg.gradient_steps, replay_buffer_class=DemoMixBuffer, replay_buffer_kwargs={"demo": demo},
         seed=streams.reset_seed(member.seed, "sqil", 0), device="cpu", verbose=0)
     if task.space.discrete:
         return SoftDQN("MlpPolicy", venv, alpha=cfg.alpha, target_update_interval=1, exploration_initial_eps=0.0,
