@@ -166,6 +166,15 @@ def test_continuous_actions_train_sac_on_pendulum() -> None:
     assert out.shape == (5, 1) and out.dtype == np.float32 and (np.abs(out) <= 2).all()
 
 
+def test_continuous_rows_alone_and_batched_are_identical() -> None:
+    cfg = RunConfig(env="Pendulum-v1", algo="sqil", demos=2, steps=100, eval_episodes=2, heldout=1, hidden=(16,),
+                    max_steps=40, params={**TINY, "timesteps": 120, "learning_starts": 60})
+    batched = run_cell(cfg, [0, 2], progress=False)
+    alone = run_cell(cfg, [2], progress=False)
+    assert results(alone[0]) == results(batched[1]) and batched[1]["env_steps"] == 120
+    assert batched[0]["return_mean"] != batched[1]["return_mean"]
+
+
 @pytest.mark.slow
 def test_sqil_reaches_the_expert_on_cartpole_easy() -> None:
     """cartpole/easy (25 demonstrations), the default budget of env steps, two seeds."""
