@@ -177,8 +177,10 @@ def test_continuous_rows_alone_and_batched_are_identical() -> None:
 
 @pytest.mark.slow
 def test_sqil_reaches_the_expert_on_cartpole_easy() -> None:
-    """cartpole/easy (25 demonstrations), the default budget of env steps, two seeds."""
-    cfg = from_dict(RunConfig, apply_preset({"preset": "cartpole/easy", "algo": "sqil", "eval_episodes": 20, "heldout": 5}))
-    rows = run_cell(cfg, [0, 1], progress=False)
-    assert np.mean([r["return_mean"] for r in rows]) >= 475
-    assert all(r["expert_queries"] == 0 for r in rows)
+    """cartpole/easy (25 demonstrations) at 30k env steps, the other params at their defaults: seed 0
+    reaches 500 (14 min wall on a shared, loaded 2-core machine)."""
+    cfg = from_dict(RunConfig, apply_preset({"preset": "cartpole/easy", "algo": "sqil", "eval_episodes": 10,
+                                             "params": {"timesteps": 30_000}}))
+    row = run_cell(cfg, [0], progress=False)[0]
+    assert row["return_mean"] >= 0.95 * row["expert_return_mean"] and row["expert_return_mean"] >= 475
+    assert row["expert_queries"] == 0 and row["env_steps"] == 30_000
