@@ -58,6 +58,7 @@ nav:
       - AIRL: algorithms/airl.md
       - Reset-based IRL: algorithms/reset-irl.md
       - IQ-Learn: algorithms/iq-learn.md
+      - SQIL: algorithms/sqil.md
       - alice (the default): algorithms/alice.md
       - ALICE-Cov: algorithms/alice-cov.md
       - ALICE-FAIL: algorithms/alice-fail.md

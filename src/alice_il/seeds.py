@@ -50,6 +50,7 @@ STREAMS: dict[str, int] = {
     "airl": 95,  # AIRL's policy optimisation
     "reset-irl": 96,  # reset-based IRL's policy optimisation and its expert-state resets
     "iq-learn": 97,  # IQ-Learn's initialisation, minibatches, action samples and env resets
+    "sqil": 93,  # SQIL's off-policy learner (SB3 seed: torch, NumPy, env resets)
 }
 
 _RESET_BITS = 31

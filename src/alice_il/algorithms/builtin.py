@@ -14,6 +14,7 @@ BUILTIN = (
     "alice_il.algorithms.alice.alice_fail",
     "alice_il.algorithms.alice.alice_cov_fail",
     "alice_il.algorithms.gail",
+    "alice_il.algorithms.sqil",
     "alice_il.algorithms.airl",
     "alice_il.algorithms.reset_irl",
     "alice_il.algorithms.iq_learn",
