@@ -83,6 +83,23 @@ def test_a_changed_row_blocks_the_whole_migration(old_store: Path, capsys: pytes
     store.close()
 
 
+def test_rows_from_another_machine_type_are_left_to_bench(old_store: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Bit-identity holds on one machine type: a row made on another CPU cannot prove a refactor here."""
+    import json
+
+    store = Store(old_store)
+    for key, row, _ in store.entries("t"):
+        if row["algo"] == "dagger":
+            edited = {**row, "platform": {**row["platform"], "cpu": "Another CPU"}}
+            edited["row_digest"] = row_digest(edited)
+            store.db.execute("UPDATE results SET row = json(?) WHERE key = ?", (json.dumps(edited), key))
+    store.db.commit()
+    store.close()
+    assert cli.main(["results", "migrate", "--suite", "t", "--dry-run"]) == 0
+    err = capsys.readouterr().err
+    assert "3 stale rows in 1 cells" in err and "3 left to bench" in err and "made on another machine type (Another CPU" in err
+
+
 def test_dry_run_verifies_and_writes_nothing(old_store: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["results", "migrate", "--suite", "t", "--dry-run", "--per-cell", "2"]) == 0
     assert "recomputed 4 rows" in capsys.readouterr().err

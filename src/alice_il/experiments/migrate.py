@@ -6,7 +6,10 @@ that changes no number included — makes every stored row stale, and ``bench`` 
 
 1. It takes the stored rows of the given suites whose code digest is not the installed code's
    (their expert and plug-in digests must be the installed ones: another expert or plug-in is not
-   a refactor of this package, and those rows are left to ``bench``).
+   a refactor of this package, and those rows are left to ``bench``). A row made on another
+   machine type (CPU model, architecture or BLAS core, as its ``platform`` records) is left to
+   ``bench`` too: bit-identical rows are promised on one machine type only, so recomputing it here
+   could not tell a refactor from the machine.
 2. It groups them by cell (the config without the seed) and recomputes a stratified sample under
    the installed code: the ``per_cell`` lowest seeds of every cell, so every algorithm × preset ×
    setting of the suites is checked.
@@ -29,7 +32,7 @@ from collections.abc import Callable
 from typing import Any
 
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict, to_dict
-from alice_il.experiments.provenance import code_digest
+from alice_il.experiments.provenance import code_digest, platform_info
 from alice_il.experiments.runner import (
     _expert_digest_of,
     cell_label,
@@ -88,6 +91,7 @@ def plan(store: Store, suites: list[str], per_cell: int = 1) -> Plan:
                               f"{', '.join(sorted(known)) or 'none'}")
     cells: dict[str, Cell] = {}
     current, skipped, seen = 0, [], set()
+    here = machine_type(platform_info())
     for suite in suites:
         for key, row, labels in store.entries(suite):
             if key in seen:
@@ -102,7 +106,7 @@ def plan(store: Store, suites: list[str], per_cell: int = 1) -> Plan:
                                                                                       plugin_digests(cfg))):
                 current += 1  # current, or an old row whose seed already has a row of the installed code
                 continue
-            why = _not_a_refactor(cfg, row)
+            why = _not_a_refactor(cfg, row, here)
             if why:
                 skipped.append(f"row {key} ({cell_label(cfg, [cfg.seed])}): {why}")
                 continue
@@ -114,11 +118,21 @@ def plan(store: Store, suites: list[str], per_cell: int = 1) -> Plan:
     return Plan(list(cells.values()), current, skipped)
 
 
-def _not_a_refactor(cfg: RunConfig, row: dict[str, Any]) -> str:
+def machine_type(platform: dict[str, Any] | None) -> tuple[Any, ...]:
+    """What bit-identity is promised on: the CPU model, the architecture and the BLAS core."""
+    p = platform or {}
+    return p.get("cpu"), p.get("machine"), p.get("blas_core")
+
+
+def _not_a_refactor(cfg: RunConfig, row: dict[str, Any], here: tuple[Any, ...]) -> str:
     if ":" in cfg.algo or ":" in cfg.env or cfg.dataset:
         return "a plug-in or dataset row (bench recomputes it)"
     if row.get("expert_digest") != _expert_digest_of(cfg.expert, cfg.env):
         return "made with another expert (bench recomputes it)"
+    there = machine_type(row.get("platform"))
+    if there != here:
+        return (f"made on another machine type ({there[0]}, {there[2]} BLAS; this one: {here[0]}, {here[2]}): "
+                "migrate it on that machine type, or bench recomputes it")
     return ""
 
 
