@@ -262,3 +262,14 @@ def test_named_remote_address_is_allowed(monkeypatch: pytest.MonkeyPatch) -> Non
     assert ray_backend.cluster_address("10.0.0.1:6379") == "10.0.0.1:6379"
     assert ray_backend.cluster_address("[fd00::1]:6379") == "[fd00::1]:6379"
     assert probed == [("10.0.0.1", 6379), ("fd00::1", 6379)]
+
+
+@pytest.mark.slow
+def test_the_guides_loopback_cluster_listens_on_loopback_only_and_stops_by_its_process() -> None:
+    """The user's step of docs/guides/cluster.md: start the guardian, join it, run a task; every
+    socket of the cluster is loopback (``ss``), and closing the guardian's stdin ends every process
+    it started (``tools/ray_loopback.py``, about 30 s)."""
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, str(root / "tools" / "ray_loopback.py"), "--cpus", "1"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
