@@ -551,3 +551,15 @@ def test_the_summary_is_the_title_the_notes_and_one_table(case: str, rows: list[
 def test_a_report_without_rows_is_its_own_summary() -> None:
     md = report.markdown([], "Suite `s`", "prose")
     assert report.summary(md) == md
+
+
+def test_rows_trained_on_a_dataset_say_what_their_mismatch_is_measured_against() -> None:
+    """The Minari user's surprise: a dataset's rows report mismatch against the shipped expert, a
+    policy that did not make the data; the report says so, naming the dataset and its policy."""
+    rows = [mk("bc", s, 480.0 + s, dataset="minari:me/cartpole-v0",
+               info={"labels_from": "ppo-seed-3", "expert_id": "zoo:CartPole-v1"}) for s in range(3)]
+    md = report.markdown(rows, "data")
+    note = next(line for line in md.splitlines() if line.startswith("* **Trained on a dataset**"))
+    assert "`minari:me/cartpole-v0` (made by ppo-seed-3)" in note and "zoo:CartPole-v1" in note
+    assert "not necessarily the policy that made the data" in note
+    assert not any("Trained on a dataset" in line for line in report.markdown(few_rows(), "few").splitlines())

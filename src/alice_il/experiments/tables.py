@@ -91,6 +91,7 @@ def what_was_run(an: Analysis, wall_s: float | None = None) -> list[str]:
     if dup:
         out.append(f"* {dup} more rows repeated a configuration's seed (rows of other code or another expert): the "
                    "later row of each seed is used.")
+    out += _dataset_note(an.rows)
     stale = sum(1 for r in an.rows if r.get("stale"))
     if stale:
         out.append(f"* **{stale} of {len(an.rows)} rows are stale** (reused from other code or another expert).")
@@ -114,6 +115,18 @@ def what_was_run(an: Analysis, wall_s: float | None = None) -> list[str]:
                 f"t₀.₉₇₅ = {tq or '—'}) or absent (one seed); the comparisons below are indicative only. "
                 f"Run ≥ {MIN_SEEDS} seeds (`--seeds {MIN_SEEDS}`) for bootstrap intervals."]
     return out
+
+
+def _dataset_note(rows: list[dict[str, Any]]) -> list[str]:
+    """Rows trained on a dataset: what their mismatch and expert return are measured against."""
+    made = sorted({f"`{(r.get('config') or {}).get('dataset')}` (made by {r.get('labels_from') or 'an unnamed policy'})"
+                   for r in rows if (r.get("config") or {}).get("dataset")})
+    if not made:
+        return []
+    experts = sorted({str(r.get("expert_id")) for r in rows if (r.get("config") or {}).get("dataset")})
+    return [f"* **Trained on a dataset**: {', '.join(made)}. Mismatch, the expert's return and the normalised "
+            f"score are measured against the expert the run names ({', '.join(experts)}; the shipped expert "
+            "unless `--expert`), not necessarily the policy that made the data."]
 
 
 def _method_cell(c: CI, n: int) -> str:
