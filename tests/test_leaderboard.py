@@ -63,3 +63,23 @@ def test_the_leaderboard_command_joins_shipped_and_stored_rows(tmp_path: Path, m
     assert "## quick" in page and "| rank | method |" in page and "`bc`" in page and "`dagger`" in page
     assert cli.main(["leaderboard", "--suite", "nope"]) == 2
     assert "no shipped or stored rows belong to it" in capsys.readouterr().err
+
+
+def test_the_zero_query_section_names_the_best_method_per_goldilocks_task_or_says_none() -> None:
+    from alice_il.experiments.leaderboard import zero_query
+
+    rows = _rows()
+    for r in [r for r in rows if r["algo"] == "mine:algo"]:  # a second zero-query method, at BC's level
+        rows.append({**r, "algo": "flat:algo", "return_mean": r["return_mean"] - (TASKS[r["preset"]][2] - TASKS[r["preset"]][1]) / 2,
+                     "config": {**r["config"], "algo": "flat:algo"}})
+    lines = zero_query(rows)
+    table = {line.split(" | ")[0][2:]: line.split(" | ") for line in lines if line.startswith("| ") and "Goldilocks task" not in line}
+    assert set(table) == set(TASKS)
+    for cells in table.values():
+        assert cells[1] == "`mine:algo`" and abs(float(cells[2].split()[0]) - 0.5) < 0.05 and cells[4] == "2"
+        assert "tells from 0" in cells[5] and not cells[5].startswith("none")
+    only_flat = [r for r in rows if r["algo"] != "mine:algo"]
+    answers = [line.split(" | ")[5] for line in zero_query(only_flat) if line.startswith("| ") and "Goldilocks task" not in line]
+    assert answers and all(a.startswith("none closes") for a in answers)  # said plainly where none does
+    easy = [{**r, "preset": "cartpole/easy", "config": {**r["config"], "preset": "cartpole/easy"}} for r in rows]
+    assert zero_query(easy) == []  # the question is asked of the Goldilocks regime only

@@ -8,6 +8,11 @@ regime of the presets, the mean gap closed between BC and the reference DAgger (
 both), the tasks where the method is above / below BC with a paired 95% interval excluding 0
 (same seeds and demonstrations), the expert queries its training used per seed, and its mean
 wall time per seed.
+
+``zero_query`` answers the benchmark's open question per Goldilocks task: of the methods that
+never query the expert (BC and its variants aside), which closes the most of the reference
+DAgger's gap over BC, with its paired 95% interval — and says so plainly where none closes a
+part of it that its interval can tell from 0.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from alice_il import stats
-from alice_il.experiments.groups import Analysis, Group, algo_order, is_anchor, seeds_text, setting
+from alice_il.experiments.groups import Analysis, Group, algo_order, is_anchor, role, seeds_text, setting
 
 REGIMES = ("easy", "goldilocks", "hard")
 
@@ -98,6 +103,41 @@ def ranked(rows: list[dict[str, Any]]) -> list[str]:
     return [caption, "", *out]
 
 
+def zero_query(rows: list[dict[str, Any]]) -> list[str]:
+    """Per Goldilocks task, the zero-query method that closes the most of the reference DAgger's gap
+    over BC (the return's gap closed, paired 95% CI over the common seeds); empty without such tasks."""
+    an = Analysis(rows)
+    by_task, labels = an.tasks()
+    lines = []
+    for scope in by_task.values():
+        base, (ref, _) = an.baseline(scope), an.reference(scope)
+        if base is None or ref is None or _regime(base) != "goldilocks":
+            continue
+        gaps = []
+        for g in scope:
+            queries = g.vals("expert_queries")
+            if is_anchor(g.algo) or role(g.algo) in ("baseline", "reference") or not len(queries) or np.nanmax(queries) > 0:
+                continue
+            gc = stats.gap_closed(g.by_seed("return_mean"), base.by_seed("return_mean"), ref.by_seed("return_mean"))
+            if gc is not None and np.isfinite(gc["value"]):
+                gaps.append((gc["value"], labels[id(g)], gc))
+        if not gaps:
+            continue
+        best, label, gc = max(gaps, key=lambda x: x[0])
+        verdict = (f"`{label}` closes a part its interval tells from 0" if gc["lo"] > 0
+                   else "none closes a part its interval tells from 0")
+        lines.append("| " + " | ".join([setting(base.first), f"`{label}`", f"{stats.fmt(best, 2)} "
+                                        f"[{stats.fmt(gc['lo'], 2)}, {stats.fmt(gc['hi'], 2)}]", str(gc["n"]),
+                                        str(len(gaps)), verdict]) + " |")
+    if not lines:
+        return []
+    head = ["Goldilocks task", "best zero-query method", "gap closed [95% CI]", "seeds", "methods compared", "answer"]
+    caption = ("*Per Goldilocks task, the method without expert queries (BC and BC+H aside) that closes the most of "
+               "the reference DAgger's gap over BC: (method − BC) / (DAgger − BC) of the mean return over the seeds "
+               "all three have, with its paired 95% interval (seeds resampled together). 0 = BC, 1 = DAgger.*")
+    return [caption, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head), *lines]
+
+
 def _agarwal(s: dict[str, Any]) -> list[str]:
     """The optimality gap and P(improvement vs BC) cells of a method (``_task_stats``), with their CIs."""
     g, cg = stats.aggregate_ci(s["scores"], "optimality gap")
@@ -129,8 +169,9 @@ def leaderboard(rows: list[dict[str, Any]], suite: str) -> list[str]:
     body = [line for line in pivot(Analysis(mine)) if not line.startswith("## ")]
     while body and not body[0]:
         body.pop(0)
+    zq = zero_query(mine)
     return [f"*`{suite}`: {len(mine)} rows, seeds {seeds}, made by {versions(mine)}.*", "", *ranked(mine), "",
-            *body]
+            *(["### Zero-query methods in the Goldilocks regime", "", *zq, ""] if zq else []), *body]
 
 
 def _seeds(seeds: Any) -> str:
