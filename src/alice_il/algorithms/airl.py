@@ -38,7 +38,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from alice_il import seeds as streams
-from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
+from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
 from alice_il.algorithms.gail import Discriminator, GailPolicy, _view_env
 from alice_il.envs import Space
 from alice_il.policies import PolicyConfig, features
@@ -256,9 +256,4 @@ def _train_member(task: TrainInputs, member: Member, cfg: AirlConfig) -> tuple[T
 def train(task: TrainInputs, cfg: AirlConfig) -> TrainResult:
     """AIRL: adversarial inverse RL, f(s, a, s') = g + γ h(s') − h(s), PPO on log D − log(1 − D) (no expert queries)."""
     cfg.check()
-    out, history = [], []
-    for member in task.members:
-        trained, rows = _train_member(task, member, cfg)
-        out.append(trained)
-        history += rows
-    return TrainResult(out, history)
+    return member_by_member(task, lambda member: _train_member(task, member, cfg))

@@ -193,6 +193,17 @@ class TrainResult:
 Train = Callable[[TrainInputs, Any], TrainResult]
 
 
+def member_by_member(task: TrainInputs, train_member: Callable[[Member], tuple[Trained, list[dict[str, Any]]]]) -> TrainResult:
+    """Train the members one after another (an algorithm whose seeds cannot share a batch; each
+    member seeded from its own streams, so its row does not depend on the others)."""
+    out, history = [], []
+    for member in task.members:
+        trained, rows = train_member(member)
+        out.append(trained)
+        history += rows
+    return TrainResult(out, history)
+
+
 @dataclass(frozen=True)
 class NoConfig:
     """No settings (an algorithm whose only settings are the run's learner fields)."""

@@ -36,11 +36,11 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from alice_il import seeds as streams
-from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
+from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
 from alice_il.envs import ActionHistory, ObservationMask, Space, make
 from alice_il.envs.wrappers import encode_actions
 from alice_il.policies import PolicyConfig, features
-from alice_il.types import check_choice, check_range, flatten
+from alice_il.types import Transitions, check_choice, check_range, flatten
 
 REWARDS = ("gail", "logit")
 
@@ -222,13 +222,20 @@ def _view_env(task: TrainInputs, pcfg: PolicyConfig, mean: np.ndarray, std: np.n
     return _NoReward(_Standardize(env, mean, std))
 
 
-def _train_member(task: TrainInputs, member: Member, cfg: GailConfig) -> tuple[Trained, list[dict[str, Any]]]:
-    """GAIL for one member: its demonstrations, its seeds; returns its policy and history."""
-    t0 = time.perf_counter()
+def demo_view(task: TrainInputs, member: Member) -> tuple[PolicyConfig, Transitions, np.ndarray, np.ndarray, np.ndarray]:
+    """A member's demonstrations in the learner's view: the resolved policy settings, the
+    transitions, their features and the features' mean and std (a std below 1e-6 is 1)."""
     pcfg = task.bc.policy.resolved(task.space)
     tx = flatten(member.demos, history=pcfg.history)
     x = features(tx.obs, tx.prev_acts, pcfg, task.space)
     mean, std = x.mean(0).astype(np.float32), np.where(x.std(0) < 1e-6, 1.0, x.std(0)).astype(np.float32)
+    return pcfg, tx, x, mean, std
+
+
+def _train_member(task: TrainInputs, member: Member, cfg: GailConfig) -> tuple[Trained, list[dict[str, Any]]]:
+    """GAIL for one member: its demonstrations, its seeds; returns its policy and history."""
+    t0 = time.perf_counter()
+    pcfg, tx, x, mean, std = demo_view(task, member)
     expert = (((x - mean) / std).astype(np.float32), np.asarray(tx.labels))
     with torch.random.fork_rng():
         torch.manual_seed(streams.torch_seed(member.seed, "gail", 1))
@@ -257,9 +264,4 @@ def _train_member(task: TrainInputs, member: Member, cfg: GailConfig) -> tuple[T
 def train(task: TrainInputs, cfg: GailConfig) -> TrainResult:
     """GAIL: adversarial imitation with PPO on the discriminator's reward (no expert queries)."""
     cfg.check()
-    out, history = [], []
-    for member in task.members:
-        trained, rows = _train_member(task, member, cfg)
-        out.append(trained)
-        history += rows
-    return TrainResult(out, history)
+    return member_by_member(task, lambda member: _train_member(task, member, cfg))

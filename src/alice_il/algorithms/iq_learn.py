@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from alice_il import seeds as streams
-from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
+from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
 from alice_il.algorithms.gail import _view_env
 from alice_il.envs import Space
 from alice_il.policies import EnsembleMLP, LearnerPolicy, PolicyConfig, features
@@ -309,10 +309,5 @@ def _train_member(task: TrainInputs, member: Member, cfg: IQLearnConfig) -> tupl
 def train(task: TrainInputs, cfg: IQLearnConfig) -> TrainResult:
     """IQ-Learn: inverse soft-Q learning from the demonstrations, offline or online (no expert queries)."""
     cfg.check()
-    out, history = [], []
-    for member in task.members:
-        trained, rows = _train_member(task, member, cfg)
-        out.append(trained)
-        history += rows
-    return TrainResult(out, history)
+    return member_by_member(task, lambda member: _train_member(task, member, cfg))
 

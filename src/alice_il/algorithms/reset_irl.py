@@ -39,10 +39,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from alice_il import seeds as streams
 from alice_il.algorithms import gail
 from alice_il.algorithms.alice.nextstate import require_states
-from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
+from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
 from alice_il.envs import ActionHistory, ObservationMask, make, observe, set_state
-from alice_il.policies import PolicyConfig, features
-from alice_il.types import Transitions, check_range, flatten
+from alice_il.policies import PolicyConfig
+from alice_il.types import Transitions, check_range
 
 
 @dataclass(frozen=True)
@@ -110,10 +110,7 @@ def _expert_resets(venv: DummyVecEnv) -> int:
 def _train_member(task: TrainInputs, member: Member, cfg: ResetIrlConfig) -> tuple[Trained, list[dict[str, Any]]]:
     """Reset-based IRL for one member: its demonstrations and their states, its seeds."""
     t0 = time.perf_counter()
-    pcfg = task.bc.policy.resolved(task.space)
-    tx = flatten(member.demos, history=pcfg.history)
-    x = features(tx.obs, tx.prev_acts, pcfg, task.space)
-    mean, std = x.mean(0).astype(np.float32), np.where(x.std(0) < 1e-6, 1.0, x.std(0)).astype(np.float32)
+    pcfg, tx, x, mean, std = gail.demo_view(task, member)
     expert = (((x - mean) / std).astype(np.float32), np.asarray(tx.labels))
     with torch.random.fork_rng():
         torch.manual_seed(streams.torch_seed(member.seed, "reset-irl", 1))
@@ -149,9 +146,4 @@ def train(task: TrainInputs, cfg: ResetIrlConfig) -> TrainResult:
     cfg.check()
     for member in task.members:
         require_states(member.demos, "reset-irl")
-    out, history = [], []
-    for member in task.members:
-        trained, rows = _train_member(task, member, cfg)
-        out.append(trained)
-        history += rows
-    return TrainResult(out, history)
+    return member_by_member(task, lambda member: _train_member(task, member, cfg))

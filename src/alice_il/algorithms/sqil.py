@@ -39,11 +39,11 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from alice_il import seeds as streams
-from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
-from alice_il.algorithms.gail import GailPolicy, _view_env
+from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
+from alice_il.algorithms.gail import GailPolicy, _view_env, demo_view
 from alice_il.envs import Space
 from alice_il.policies import PolicyConfig, features
-from alice_il.types import Trajectory, check_range, flatten, previous_actions
+from alice_il.types import Trajectory, check_range, previous_actions
 
 
 @dataclass(frozen=True)
@@ -230,10 +230,7 @@ def _model(task: TrainInputs, member: Member, cfg: SqilConfig, venv: DummyVecEnv
 def _train_member(task: TrainInputs, member: Member, cfg: SqilConfig) -> tuple[Trained, list[dict[str, Any]]]:
     """SQIL for one member: its demonstrations, its seeds; returns its policy and history."""
     t0 = time.perf_counter()
-    pcfg = task.bc.policy.resolved(task.space)
-    tx = flatten(member.demos, history=pcfg.history)
-    x = features(tx.obs, tx.prev_acts, pcfg, task.space)
-    mean, std = x.mean(0).astype(np.float32), np.where(x.std(0) < 1e-6, 1.0, x.std(0)).astype(np.float32)
+    pcfg, tx, x, mean, std = demo_view(task, member)
     demo = demo_transitions(member.demos, pcfg, task.space, mean, std)
     venv = DummyVecEnv([lambda: _view_env(task, pcfg, mean, std)])
     model = _model(task, member, cfg, venv, demo, list(pcfg.hidden))
@@ -253,9 +250,4 @@ def _train_member(task: TrainInputs, member: Member, cfg: SqilConfig) -> tuple[T
 def train(task: TrainInputs, cfg: SqilConfig) -> TrainResult:
     """SQIL: soft Q-learning with reward 1 on demonstrations, 0 on the agent's transitions (no expert queries)."""
     cfg.check()
-    out, history = [], []
-    for member in task.members:
-        trained, rows = _train_member(task, member, cfg)
-        out.append(trained)
-        history += rows
-    return TrainResult(out, history)
+    return member_by_member(task, lambda member: _train_member(task, member, cfg))
