@@ -24,7 +24,7 @@ test: setup
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 	$(BIN)/mkdocs build --strict --quiet
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile  # the machine's 2 cores; a file's tests stay on one worker
 
 test-all: setup
 	$(BIN)/python -m pytest -q -m ''
