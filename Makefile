@@ -4,7 +4,7 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-all lint docs release-check bench easy-classic
+.PHONY: setup run test test-all lint docs release-check browser-check bench easy-classic
 
 $(BIN)/alice-il: pyproject.toml
 	@command -v $(PY) >/dev/null 2>&1 || { echo "need Python 3.11 as $(PY) (set PY=...)"; exit 1; }
@@ -40,6 +40,11 @@ docs: setup
 # before a release (not in `make test`): every shipped reference row is current for the installed code
 release-check: setup
 	$(BIN)/python tools/release_check.py
+
+# the results page in headless Chromium (needs /usr/bin/chromium: apt-get install chromium)
+browser-check: setup
+	$(BIN)/python -m pip install -q -e '.[browser]'
+	$(BIN)/python tools/browser_check.py
 
 easy-classic: setup
 	$(BIN)/alice-il bench easy-classic

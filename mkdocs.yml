@@ -5,11 +5,14 @@ site_dir: build/site
 strict: true
 theme:
   name: material
+  font: false  # the system's fonts: the site asks no other host
   features:
     - navigation.sections
     - content.code.copy
 hooks:
   - tools/mkdocs_hooks.py
+extra_javascript:
+  - javascripts/sortable.js
 markdown_extensions:
   - admonition
   - attr_list

@@ -61,6 +61,9 @@ def test_the_leaderboard_command_joins_shipped_and_stored_rows(tmp_path: Path, m
     assert cli.main(["leaderboard", "--suite", "quick", "--out", str(tmp_path / "lb.md")]) == 0
     page = (tmp_path / "lb.md").read_text()
     assert "## quick" in page and "| rank | method |" in page and "`bc`" in page and "`dagger`" in page
+    # the quick suite has two tasks: its performance profile is drawn beside the page and linked from it
+    assert "](assets/results/quick-profile.png)" in page
+    assert (tmp_path / "assets" / "results" / "quick-profile.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert cli.main(["leaderboard", "--suite", "nope"]) == 2
     assert "no shipped or stored rows belong to it" in capsys.readouterr().err
 

@@ -1,6 +1,7 @@
 """mkdocs hooks: the studies (``studies/*/README.md``, outside ``docs/``) and ``CHANGELOG.md`` become
 pages of the site, with their links rewritten to the pages they become, so that ``mkdocs build
---strict`` checks them like every other page."""
+--strict`` checks them like every other page; the results page's performance profiles are drawn
+from the shipped rows."""
 
 import re
 from pathlib import Path
@@ -35,4 +36,21 @@ def on_files(files: Files, config) -> Files:
         page = f"studies/{readme.parent.name}.md"
         files.append(File.generated(config, page, content=_study_page(readme.read_text(), 1)))
     files.append(File.generated(config, "changelog.md", content=(ROOT / "CHANGELOG.md").read_text()))
+    for path, png in _profiles():
+        files.append(File.generated(config, path, content=png))
     return files
+
+
+def _profiles() -> list[tuple[str, bytes]]:
+    """The results page's figures: each suite's performance profile from the shipped rows, drawn at
+    build time (``alice_il.experiments.leaderboard.profile``), so no image is kept in git."""
+    from alice_il.experiments.leaderboard import PROFILE, profile
+    from alice_il.published import shipped_folder, shipped_rows
+
+    rows = shipped_rows(shipped_folder(ROOT))
+    out = []
+    for suite in sorted({s for r in rows for s in r["suites"]}):
+        png = profile(rows, suite)
+        if png is not None:
+            out.append((PROFILE.format(suite=suite), png))
+    return out

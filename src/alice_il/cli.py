@@ -565,9 +565,9 @@ def _cmd_leaderboard(a: argparse.Namespace) -> int:
     installed code would not reproduce are counted per suite."""
     from alice_il.experiments import shipped
     from alice_il.experiments.config import ConfigError
-    from alice_il.experiments.leaderboard import leaderboard
+    from alice_il.experiments.leaderboard import PROFILE, leaderboard, profile
     from alice_il.experiments.validate import open_store
-    from alice_il.utils import atomic_write_text, data_dir
+    from alice_il.utils import atomic_write_bytes, atomic_write_text, data_dir
 
     entries = {k: (row, suites) for k, row, suites in shipped.entries()}
     store = open_store(read_only=True)
@@ -584,6 +584,8 @@ def _cmd_leaderboard(a: argparse.Namespace) -> int:
             raise ConfigError(f"leaderboard --suite {s!r}: no shipped or stored rows belong to it; suites with rows: "
                               f"{', '.join(names) or 'none'}")
     page = ["# Leaderboard", ""]
+    out = Path(a.out) if a.out else data_dir() / "reports" / "leaderboard.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
     for suite in a.suite or names:
         mine = [r for r in rows if suite in r["suites"]]
         stale = shipped.stale([("", r, []) for r in mine if ":" not in str(r.get("algo"))])
@@ -591,9 +593,11 @@ def _cmd_leaderboard(a: argparse.Namespace) -> int:
         if stale:
             page += [f"**{len(stale)} of {len(mine)} rows were made by other code or another expert than the installed "
                      f"ones** (`alice-il bench {suite}` recomputes them).", ""]
-        page += [*leaderboard(rows, suite), ""]
-    out = Path(a.out) if a.out else data_dir() / "reports" / "leaderboard.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
+        png = profile(rows, suite)
+        if png is not None:
+            fig = out.parent / PROFILE.format(suite=suite)
+            atomic_write_bytes(fig, png)
+        page += [*leaderboard(rows, suite, figure=png is not None), ""]
     atomic_write_text(out, "\n".join(page))
     print("\n".join(page))
     print(f"wrote {out}", file=sys.stderr)

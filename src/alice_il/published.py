@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from alice_il.algorithms.api import ConfigError
-from alice_il.experiments.leaderboard import leaderboard, ranking, versions
+from alice_il.experiments.leaderboard import leaderboard, profile, ranking, versions
 
 MARKER = re.compile(r"(<!-- generated: (?P<what>[^>]*?) -->\n)(?P<body>.*?)(<!-- end generated -->)", re.S)
 
@@ -184,7 +184,7 @@ def render(what: str, rows: list[dict[str, Any]]) -> str:
         "presets": markdown_table,
         "params": lambda: params_table(arg),
         "results": lambda: results_table(rows, arg),
-        "leaderboard": lambda: leaderboard(rows, arg),
+        "leaderboard": lambda: leaderboard(rows, arg, figure=profile(rows, arg) is not None),
         "ranking": lambda: ranking(rows, arg),
         "cli": cli_help,
     }

@@ -157,9 +157,23 @@ def ranking(rows: list[dict[str, Any]], suite: str) -> list[str]:
             *ranked(mine)]
 
 
-def leaderboard(rows: list[dict[str, Any]], suite: str) -> list[str]:
-    """``suite``'s rows (``suites`` labels): the ranked table (``ranked``), then its report's
-    "regimes at a glance" table (settings × algorithms)."""
+#: Where a page's performance profile of a suite lies, relative to the page (``profile``).
+PROFILE = "assets/results/{suite}-profile.png"
+
+
+def profile(rows: list[dict[str, Any]], suite: str) -> bytes | None:
+    """The performance profile of ``suite``'s rows as PNG bytes (None below two tasks): the
+    leaderboard's figure, written at ``PROFILE`` beside the page."""
+    from alice_il.experiments.plots import profile_png
+
+    mine = [r for r in rows if suite in (r["suites"] or [])]
+    return profile_png(mine) if mine else None
+
+
+def leaderboard(rows: list[dict[str, Any]], suite: str, figure: bool = False) -> list[str]:
+    """``suite``'s rows (``suites`` labels): the ranked table (``ranked``), the performance profile
+    (with ``figure``: a link to ``PROFILE``, which the caller writes), then its report's "regimes at
+    a glance" table (settings × algorithms)."""
     from alice_il.experiments.report import pivot
 
     mine = [r for r in rows if suite in (r["suites"] or [])]
@@ -170,7 +184,9 @@ def leaderboard(rows: list[dict[str, Any]], suite: str) -> list[str]:
     while body and not body[0]:
         body.pop(0)
     zq = zero_query(mine)
-    return [f"*`{suite}`: {len(mine)} rows, seeds {seeds}, made by {versions(mine)}.*", "", *ranked(mine), "",
+    fig = [f"![The performance profile of `{suite}`: each method's fraction of runs above each normalised score, "
+           f"with a 95% stratified-bootstrap band]({PROFILE.format(suite=suite)})", ""] if figure else []
+    return [f"*`{suite}`: {len(mine)} rows, seeds {seeds}, made by {versions(mine)}.*", "", *ranked(mine), "", *fig,
             *(["### Zero-query methods in the Goldilocks regime", "", *zq, ""] if zq else []), *body]
 
 

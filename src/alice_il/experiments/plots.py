@@ -130,6 +130,26 @@ def plot(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     return paths
 
 
+def profile_png(rows: list[dict[str, Any]]) -> bytes | None:
+    """The performance profile of ``rows`` (``figures``'s ``profile.png``) as PNG bytes; None with
+    fewer than two tasks (the leaderboard's figure)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = _profile(plt, Analysis(rows))
+    if fig is None:
+        return None
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=110, format="png", metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
 def _title(k: tuple[str, ...]) -> str:
     return "\n".join([k[0], ", ".join(k[1:])])
 
