@@ -1,0 +1,94 @@
+"""Compute a suite's reference rows across sessions: resume, run for at most MINUTES, keep what finished.
+
+    python tools/ship_rows.py SUITE --minutes 140            # one session's share of SUITE
+    python tools/ship_rows.py SUITE --minutes 140 --ship     # and, once no row is missing, ship it
+
+A step: import ``resume/<SUITE>.rows.jsonl`` (if any) into the store of ``$ALICE_IL_DATA``; run
+``alice-il bench SUITE`` in its own process group until it finishes or MINUTES pass (then the group
+is stopped: the store keeps every job that finished, since bench commits each job's rows as it
+ends); export the suite's current rows (``results --suite SUITE --current``) back to the resume
+file; and print how many of the suite's cells × seeds are still missing (``bench --report-only``).
+Commit the resume file between sessions (resume/README.md). With ``--ship`` and nothing missing,
+the rows go to ``results/v<major.minor>/SUITE.jsonl`` and the resume file is removed; then run
+``tools/gen_docs.py`` and ``make release-check``. Rows record the machine that made them
+(``platform``); a suite is best made on one machine type (docs/reference/rows.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "alice_il.cli"]
+
+
+def _run(args: list[str], timeout: float | None = None) -> int:
+    """Run the CLI with ``args`` in a new process group; stop the group after ``timeout`` seconds."""
+    proc = subprocess.Popen([*CLI, *args], cwd=ROOT, start_new_session=True)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        print(f"ship_rows: {timeout / 60:.1f} minutes passed; stopping bench (finished jobs are stored)", file=sys.stderr)
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        return -1
+
+
+def _missing(suite: str, extra: list[str]) -> int | None:
+    """Cells × seeds of ``suite`` without a current row: the partial report's "cell: k/n seeds" lines
+    (``bench --report-only --full``); None when the report could not be written."""
+    out = subprocess.run([*CLI, "bench", suite, "--report-only", "--full", "--quiet", *extra], cwd=ROOT,
+                         capture_output=True, text=True)
+    if out.returncode not in (0, 1):
+        print(out.stderr.strip()[-2000:], file=sys.stderr)
+        return None
+    counts = re.findall(r"^- .*: (\d+)/(\d+) seeds$", out.stdout, flags=re.M)
+    return sum(int(n) - int(k) for k, n in counts)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("suite", help="a built-in suite name (e.g. regimes, regimes-confirm, regimes-mujoco) or a .toml file")
+    ap.add_argument("--minutes", type=float, default=140.0, help="stop bench after this many minutes (default 140)")
+    ap.add_argument("--workers", type=int, default=None, help="bench --workers (default: one per core)")
+    ap.add_argument("--ship", action="store_true", help="when no row is missing, write results/v<x.y>/SUITE.jsonl")
+    a = ap.parse_args()
+    if a.minutes <= 0:
+        print(f"--minutes {a.minutes}: must be > 0 (the session's share of the suite, e.g. 140)")
+        return 2
+    name = Path(a.suite).stem if a.suite.endswith(".toml") else a.suite
+    if not re.fullmatch(r"[a-z0-9][a-z0-9-]*", name):
+        print(f"suite {a.suite!r}: not a suite name or .toml file (alice-il bench --list)")
+        return 2
+    resume = ROOT / "resume" / f"{name}.rows.jsonl"
+    if resume.exists():
+        _run(["results", "--import", str(resume)])
+    extra = ["--workers", str(a.workers)] if a.workers else []
+    t0 = time.monotonic()
+    rc = _run(["bench", a.suite, "--quiet", *extra], timeout=a.minutes * 60)
+    print(f"ship_rows: bench exited {rc} after {(time.monotonic() - t0) / 60:.1f} min", file=sys.stderr)
+    _run(["results", "--suite", name, "--current", "--export", str(resume)])
+    missing = _missing(a.suite, extra)
+    print(f"ship_rows: {name}: {'unknown' if missing is None else missing} rows missing; resume file {resume}")
+    if a.ship and missing == 0:
+        from alice_il.experiments.shipped import release_folder
+
+        target = release_folder(ROOT) / f"{name}.jsonl"
+        os.replace(resume, target)
+        print(f"ship_rows: shipped {target}; now run tools/gen_docs.py and make release-check")
+    return 0 if rc == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
