@@ -100,7 +100,7 @@ def run_suite(
     timeout = _timeout(suite.cell_timeout, cell_timeout, backend)
     per_job = _per_job(seeds_per_job, batch_seeds)
     big = progress and len(suite.cells) * len(seed_list) >= BIG_SUITE
-    check_suite(suite, seed_list, store, workers, write=not report_only)  # every cell, before the first runs
+    check_suite(suite, seed_list, store, workers, write=not report_only, plugins=not report_only)  # before any runs
     out_dir = report_dir(suite.name, out)
     out_dir.mkdir(parents=True, exist_ok=True)
     store = store or Store()
@@ -113,7 +113,7 @@ def run_suite(
     plan = [_Cell(c, cell_keys(c, seed_list))
             for c in tqdm(suite.cells, desc=f"suite {suite.name}: row keys", disable=None if big else True, leave=False)]
     for pc in plan:
-        pc.lookup(store, reuse_stale)
+        pc.lookup(store, reuse_stale, by_config=report_only)
         if not report_only:  # a stored row of another suite (or of `run`) now belongs to this one too
             store.add_member([pc.keys[s] for s, r in pc.rows.items() if not r.get("stale")], suite.name)
     if report_only:
@@ -266,11 +266,20 @@ class _Cell:
     keys: dict[int, str]
     rows: dict[int, dict[str, Any]] = field(default_factory=dict)
 
-    def lookup(self, store: Store, reuse_stale: bool) -> None:
-        from alice_il.experiments.runner import config_key
+    def lookup(self, store: Store, reuse_stale: bool, by_config: bool = False) -> None:
+        """The stored row of each seed by its key; with ``by_config`` (``--report-only``), for a
+        plug-in that is not importable here (so its source digest, part of the key, is unknown),
+        the newest row of the seed's config that this code made (``unchecked_plugin``)."""
+        from alice_il.experiments.runner import _expert_digest_of, config_key, plugin_digests
 
+        unknown = by_config and ":" in self.cfg.algo and plugin_digests(self.cfg).get("algo") is None
         for s, k in self.keys.items():
             row = store.get(k)
+            if row is None and unknown:
+                old = store.latest_for_config(config_key(to_dict(replace(self.cfg, seed=s))))
+                if old is not None and (old.get("code_digest"), old.get("expert_digest")) == (
+                        code_digest(self.cfg.algo), _expert_digest_of(self.cfg.expert, self.cfg.env)):
+                    row = {**old, "unchecked_plugin": True}
             if row is None and reuse_stale:
                 old = store.latest_for_config(config_key(to_dict(replace(self.cfg, seed=s))))
                 row = None if old is None else {**old, "stale": True}

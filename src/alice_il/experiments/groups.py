@@ -84,13 +84,49 @@ def params_label(name: str, p: dict[str, Any] | None) -> str:
     return f"{name}[" + ",".join(f"{k}={v}" for k, v in sorted(p.items())) + "]"
 
 
+def is_plugin(algo: str) -> bool:
+    """Whether ``algo`` is a plug-in's import path (``module:attr``)."""
+    return ":" in algo
+
+
+def algo_name(row: dict[str, Any]) -> str:
+    """The name a report gives the row's algorithm: a plug-in's registered name, as its row records
+    it (``algo_name``), unless a built-in has that name; else ``row["algo"]`` (a built-in's name, or
+    the import path of a plug-in row that does not record its name)."""
+    algo, name = str(row["algo"]), row.get("algo_name")
+    if not is_plugin(algo) or not isinstance(name, str) or not name.strip() or is_plugin(name):
+        return algo
+    from alice_il.algorithms import api
+
+    api.load_builtin()
+    return algo if name in api.REGISTRY else name
+
+
+def plugins_note(rows: Iterable[dict[str, Any]]) -> list[str]:
+    """The footnote that names each plug-in of ``rows`` by its import path (with its version, source
+    digest and needs, as its rows record them); empty without plug-ins."""
+    seen: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        if is_plugin(str(r.get("algo", ""))):
+            seen.setdefault(str(r["algo"]), r)
+    parts = []
+    for algo, r in sorted(seen.items(), key=lambda x: (algo_name(x[1]), x[0])):
+        bits = [f"version {r['algo_version']}" if r.get("algo_version") else "",
+                f"source digest `{(r.get('plugins') or {}).get('algo')}`" if (r.get("plugins") or {}).get("algo") else "",
+                "needs " + ", ".join(map(str, r["algo_needs"])) if isinstance(r.get("algo_needs"), list) else ""]
+        what = "; ".join(b for b in bits if b)
+        parts.append((f"`{algo_name(r)}` is the plug-in `{algo}`" if algo_name(r) != algo else f"`{algo}` is a plug-in")
+                     + (f" ({what})" if what else ""))
+    return ["* **Plug-ins**: " + "; ".join(parts) + "."] if parts else []
+
+
 def algo_label(row: dict[str, Any]) -> str:
-    """The algorithm with its params; "+H" marks a learner that reads its previous action(s) — not
-    for an algorithm whose learner reads them by itself (BC+H is ``bc-h`` already) nor for the
-    anchors, which ignore history — so that e.g. DAgger with and without history stay apart."""
-    name = str(row["algo"])
+    """The algorithm (``algo_name``) with its params; "+H" marks a learner that reads its previous
+    action(s) — not for an algorithm whose learner reads them by itself (BC+H is ``bc-h`` already)
+    nor for the anchors, which ignore history — so that e.g. DAgger with and without history stay apart."""
+    name = algo_name(row)
     h = int(row.get("history") or 0)
-    if h and not _reads_history_itself(name) and not is_anchor(name):
+    if h and not _reads_history_itself(str(row["algo"])) and not is_anchor(str(row["algo"])):
         name += "+H" if h == 1 else f"+H{h}"
     return params_label(name, row.get("params") or {})
 
@@ -299,7 +335,7 @@ class Analysis:
         labels = {}
         for g in self.groups:
             extra = ", ".join(f"{k}={show(g.config[k])}" for k in method_fields)
-            labels[id(g)] = params_label(g.algo, g.params) + (f" ({extra})" if extra else "")
+            labels[id(g)] = params_label(algo_name(g.first), g.params) + (f" ({extra})" if extra else "")
         return by_task, labels
 
     def baseline(self, scope: list[Group]) -> Group | None:

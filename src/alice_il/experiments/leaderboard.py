@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from alice_il import stats
-from alice_il.experiments.groups import Analysis, Group, algo_order, is_anchor, role, seeds_text, setting
+from alice_il.experiments.groups import Analysis, Group, algo_name, is_anchor, plugins_note, role, seeds_text, setting
+from alice_il.experiments.tables import ranked_iqm
 
 REGIMES = ("easy", "goldilocks", "hard")
 
@@ -72,11 +73,7 @@ def ranked(rows: list[dict[str, Any]]) -> list[str]:
     if not an.groups:
         return []
     per = _task_stats(an)
-    lines = []
-    for label, s in per.items():
-        m, c = stats.iqm_ci(s["scores"])
-        lines.append((m, label, s, c))
-    lines.sort(key=lambda x: (-x[0] if np.isfinite(x[0]) else np.inf, algo_order(x[1])))
+    lines = [(m, label, per[label], c) for label, (m, c) in ranked_iqm({k: s["scores"] for k, s in per.items()})]
     regimes = [r for r in REGIMES if any(s["gaps"].get(r) for _, _, s, _ in lines)]
     head = ["rank", "method", "tasks", "IQM normalised [95% CI]", "optimality gap [95% CI]",
             "P(improvement vs BC) [95% CI]", *(f"gap closed, {r}" for r in regimes),
@@ -100,7 +97,7 @@ def ranked(rows: list[dict[str, Any]]) -> list[str]:
                "return per task, averaged over the tasks of the regime (their number in brackets). vs BC: tasks where "
                "the paired 95% interval of the return difference (same seeds and demonstrations) lies above / below 0, "
                "of the tasks paired. The anchors (expert, random) are left out.*")
-    return [caption, "", *out]
+    return [caption, "", *out, *(["", *plugins_note(rows)] if plugins_note(rows) else [])]
 
 
 def zero_query(rows: list[dict[str, Any]]) -> list[str]:
@@ -181,5 +178,5 @@ def _seeds(seeds: Any) -> str:
 def versions(rows: list[dict[str, Any]]) -> str:
     """The alice-il versions and code digests the rows record (a table says what made it)."""
     versions = ", ".join(sorted({str(r.get("version")) for r in rows}))
-    digests = ", ".join(f"{a} `{d}`" for a, d in sorted({(str(r["algo"]), str(r["code_digest"])) for r in rows}))
+    digests = ", ".join(f"{a} `{d}`" for a, d in sorted({(algo_name(r), str(r["code_digest"])) for r in rows}))
     return f"alice-il {versions} (code digests: {digests})"

@@ -9,7 +9,9 @@ step-like key); the runner writes them once, under the run's log folder:
 * Weights & Biases, optionally: with ``ALICE_IL_WANDB=<project>`` set and ``wandb`` installed,
   the same scalars go to a W&B run named after the log folder.
 
-``read_scalars(log_dir)`` reads the TensorBoard scalars back (used by the tests).
+``member_history(rows, seed)`` is one seed's part of the history as a plug-in's row carries it
+(``train_history``), so a report plots it from the row alone; ``read_scalars(log_dir)`` reads the
+TensorBoard scalars back (used by the tests).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from alice_il.utils import atomic_path, make_dir
 
 STEP_KEYS = ("step", "round", "iteration", "t")
 NOT_METRICS = {"seed", "member", *STEP_KEYS}
+#: The most history points per seed a row carries (evenly thinned, the first and last kept).
+ROW_HISTORY_POINTS = 200
 
 
 def _step(row: dict[str, Any], i: int) -> int:
@@ -41,6 +45,23 @@ def _scalars(row: dict[str, Any]) -> dict[str, float]:
             continue
         if math.isfinite(float(v)):
             out[k] = float(v)
+    return out
+
+
+def member_history(rows: list[dict[str, Any]], seed: int, limit: int = ROW_HISTORY_POINTS) -> list[dict[str, Any]]:
+    """The history rows of ``seed`` (those without a seed belong to every seed) as a row carries
+    them: the step-like key and the numeric metrics (non-finite as None), at most ``limit`` rows."""
+    mine = [r for r in rows if r.get("seed", seed) == seed]
+    out = []
+    for i, r in enumerate(mine):
+        point: dict[str, Any] = {k: r[k] for k in STEP_KEYS if isinstance(r.get(k), int | float)} or {"step": i}
+        for k, v in r.items():
+            if k not in NOT_METRICS and isinstance(v, int | float) and not isinstance(v, bool):
+                point[str(k)] = float(v) if math.isfinite(float(v)) else None
+        out.append(point)
+    if len(out) > limit:
+        keep = sorted({round(j * (len(out) - 1) / (limit - 1)) for j in range(limit)})
+        out = [out[j] for j in keep]
     return out
 
 

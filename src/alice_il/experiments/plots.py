@@ -5,7 +5,9 @@ setting, each configuration's mean as a point with its 95% CI: a return has no n
 can be negative, so no bar from 0) and ``mismatch.png`` (the same as bars from 0, a fraction),
 ``mismatch_vs_demos.png`` (with several numbers of demonstrations), ``curves_*.png`` (per setting
 with an iterative configuration: roll-out return — and mismatch where recorded — per iterate or
-round, mean ± 95% CI over seeds; integer ticks) and ``profile.png`` (two tasks or more: the
+round, mean ± 95% CI over seeds; integer ticks), ``history_*.png`` (per setting whose rows carry a
+training history, ``train_history``: each logged metric against its step, mean ± 95% CI over
+seeds, whatever the algorithm's keys) and ``profile.png`` (two tasks or more: the
 performance profile of each method with a stratified bootstrap band, and ``above_one_note`` where
 a normalised score exceeds 1).
 """
@@ -22,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from alice_il.experiments.groups import Analysis, Group, algo_order, is_anchor, role, setting, show
+from alice_il.experiments.logs import NOT_METRICS, STEP_KEYS
 from alice_il.stats import finite, interval, nanmean, performance_profile
 from alice_il.utils import atomic_path
 
@@ -74,16 +77,60 @@ def _slug(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9.=-]+", "_", s).strip("_")[:120]
 
 
+def _scope_name(an: Analysis, scope: list[Group]) -> str:
+    g0 = scope[0]
+    return _slug("_".join([str(g0.first["env"]), setting(g0.first), f"{g0.first['demos']}demos",
+                           *(f"{k}={show(g0.config[k])}" for k in an.extra)]))
+
+
 def curve_panels(an: Analysis) -> list[tuple[str, list[Group]]]:
     """(file name, groups) per setting with at least one iterative configuration."""
+    return [(f"curves_{_scope_name(an, scope)}.png", scope) for scope in an.scopes()
+            if any(curve_keys(g.first)[0] or curve_keys(g.first)[1] for g in scope)]
+
+
+# -- training histories ------------------------------------------------------------------------------
+
+#: The most metrics of one setting's training histories that ``history_*.png`` draws (one panel each).
+MAX_HISTORY_PANELS = 8
+
+
+def history_keys(row: dict[str, Any]) -> tuple[str, list[str]]:
+    """The step key and the metric keys of the training history a row carries (``train_history``:
+    a plug-in's ``TrainResult.history``, ``logs.member_history``); ("", []) for a row without one."""
+    hist = row.get("train_history")
+    if not isinstance(hist, list) or not hist or not all(isinstance(p, dict) for p in hist):
+        return "", []
+    step = next((k for k in STEP_KEYS if any(k in p for p in hist)), "")
+    keys = {k for p in hist for k, v in p.items()
+            if k not in NOT_METRICS and isinstance(v, int | float) and not isinstance(v, bool)}
+    return step, sorted(keys)
+
+
+def history_curve(g: Group, step: str, key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and 95% CI over seeds of metric ``key`` at each value of ``step`` in the rows' histories
+    (the seeds that have it there)."""
+    at: dict[float, list[float]] = defaultdict(list)
+    for r in g.rows:
+        for p in r.get("train_history") or []:
+            if isinstance(p, dict) and isinstance(p.get(step), int | float) and isinstance(p.get(key), int | float):
+                at[float(p[step])].append(float(p[key]))
+    x = np.array(sorted(at))
+    mean, lo, hi = (np.full(len(x), np.nan) for _ in range(3))
+    for i, v in enumerate(x):
+        c = interval(at[v])
+        mean[i] = nanmean(np.array(at[v]))
+        lo[i], hi[i] = (c.lo, c.hi) if c.method != "—" else (mean[i], mean[i])
+    return x, mean, lo, hi
+
+
+def history_panels(an: Analysis) -> list[tuple[str, list[Group]]]:
+    """(file name, the configurations with a training history) per setting that has one."""
     out = []
     for scope in an.scopes():
-        if not any(curve_keys(g.first)[0] or curve_keys(g.first)[1] for g in scope):
-            continue
-        g0 = scope[0]
-        name = "_".join([str(g0.first["env"]), setting(g0.first), f"{g0.first['demos']}demos",
-                         *(f"{k}={show(g0.config[k])}" for k in an.extra)])
-        out.append((f"curves_{_slug(name)}.png", scope))
+        mine = [g for g in scope if history_keys(g.first)[1]]
+        if mine:
+            out.append((f"history_{_scope_name(an, scope)}.png", mine))
     return out
 
 
@@ -108,6 +155,8 @@ def figures(rows: list[dict[str, Any]]) -> Iterator[tuple[str, Any]]:
         yield "mismatch_vs_demos.png", _mismatch_vs_demos(plt, panels)
     for name, scope in curve_panels(an):
         yield name, _plot_curves(plt, scope)
+    for name, gs in history_panels(an):
+        yield name, _plot_history(plt, gs)
     fig = _profile(plt, an)
     if fig is not None:
         yield "profile.png", fig
@@ -252,4 +301,32 @@ def _plot_curves(plt: Any, scope: list[Group]) -> Any:
         ax.legend(fontsize=6)
     g0 = scope[0].first
     fig.suptitle(f"{g0['env']}, {setting(g0)}, {g0['demos']} demos: mean ± 95% CI over seeds", fontsize=9)
+    return fig
+
+
+def _plot_history(plt: Any, gs: list[Group]) -> Any:
+    """One setting's training histories: a panel per metric (``history_keys``), a line per
+    configuration, mean ± 95% CI over seeds against its step key."""
+    keys = sorted({k for g in gs for k in history_keys(g.first)[1]})[:MAX_HISTORY_PANELS]
+    ncols = min(len(keys), 4)
+    nrows = -(-len(keys) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), squeeze=False)
+    for ax, key in zip(axes.flat, keys):
+        steps = set()
+        for g in gs:
+            step, mine = history_keys(g.first)
+            if key not in mine:
+                continue
+            x, m, lo, hi = history_curve(g, step, key)
+            steps.add(step or "index")
+            (ln,) = ax.plot(x, m, marker="o", ms=3, label=f"{g.label}, n={g.n}")
+            ax.fill_between(x, lo, hi, color=ln.get_color(), alpha=0.15)
+        ax.set_title(key, fontsize=9)
+        ax.set_xlabel(" / ".join(sorted(steps)))
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(keys):]:
+        ax.set_visible(False)
+    g0 = gs[0].first
+    fig.suptitle(f"{g0['env']}, {setting(g0)}, {g0['demos']} demos\ntraining history: mean ± 95% CI over seeds",
+                 fontsize=9)
     return fig

@@ -21,15 +21,18 @@ from alice_il.experiments.groups import (
     ABSENT,
     Analysis,
     Group,
+    algo_name,
     algo_order,
     is_anchor,
+    is_plugin,
+    plugins_note,
     seeds_text,
     setting,
     show,
     sortable,
     value_key,
 )
-from alice_il.experiments.plots import above_one_note, curve_panels
+from alice_il.experiments.plots import above_one_note, curve_panels, history_panels
 from alice_il.stats import (
     CI,
     METHOD_TEXT,
@@ -56,8 +59,10 @@ WHAT_WAS_RUN, ABOUT, RESULTS, GLANCE = ("## What was run", "## About this suite"
 # -- what was run ------------------------------------------------------------------------------------
 
 
-def _range_text(an: Analysis, k: str, text: Callable[[Any], str]) -> str:
-    vals = sorted({value_key(g.config.get(k, ABSENT)): g.config.get(k, ABSENT) for g in an.groups}.values(), key=sortable)
+def _range_text(an: Analysis, k: str, text: Callable[[Any], str], groups: list[Group] | None = None) -> str:
+    """The values of config field ``k`` across ``groups`` (default: every configuration)."""
+    gs = an.groups if groups is None else groups
+    vals = sorted({value_key(g.config.get(k, ABSENT)): g.config.get(k, ABSENT) for g in gs}.values(), key=sortable)
     shown = [text(v) for v in vals if v is not ABSENT] + (["unset"] if any(v is ABSENT for v in vals) else [])
     if shown == ["unset"]:
         return "—"
@@ -70,6 +75,51 @@ def _int(v: Any) -> str:
 
 _BUDGET = ("steps", "demos", "heldout", "eval_episodes")
 
+#: Row fields that state what an algorithm's training spent (a plug-in's row info, a built-in's own
+#: fields), as the header reads them; ``steps`` in a row is the algorithm's own count, not the config's.
+BUDGET_FIELDS = {"steps": "optimisation steps", "epochs": "epochs", "timesteps": "timesteps",
+                 "env_steps": "environment steps", "sim_steps": "simulator steps", "expert_queries": "expert queries"}
+
+
+def _counts(vals: list[float]) -> str:
+    lo, hi = min(vals), max(vals)
+    return _int(lo) if lo == hi else f"{_int(lo)}–{_int(hi)}"
+
+
+def _training(an: Analysis, gs: list[Group]) -> str:
+    """What one algorithm's rows say its training spent: the budget fields they record (per seed),
+    and for a built-in the run's optimisation steps per fit (the config's ``steps``) unless they
+    record their own."""
+    rows = [r for g in gs for r in g.rows]
+    parts = []
+    for k, what in BUDGET_FIELDS.items():
+        vals = [float(r[k]) for r in rows if isinstance(r.get(k), int | float) and not isinstance(r.get(k), bool)
+                and math.isfinite(float(r[k]))]
+        if vals and (k != "expert_queries" or max(vals) > 0):
+            parts.append(f"{_counts(vals)} {what} per seed")
+    if not is_plugin(gs[0].algo) and not any("optimisation" in p for p in parts):
+        parts.insert(0, f"{_range_text(an, 'steps', _int, gs)} optimisation steps per fit")
+    return ", ".join(parts) or ("no budget in its rows (a plug-in states its own in its row info: "
+                                + ", ".join(f"`{k}`" for k in BUDGET_FIELDS if k != "expert_queries") + ")")
+
+
+def _budget(an: Analysis) -> str:
+    """The training budget of every algorithm (anchors aside), read from the rows: one phrase if
+    they all share it, else per algorithm name."""
+    by: dict[str, list[Group]] = defaultdict(list)
+    for g in an.groups:
+        if not is_anchor(g.algo):
+            by[algo_name(g.first)].append(g)
+    if not by:
+        return f"{_range_text(an, 'steps', _int)} optimisation steps per fit"
+    phrases: dict[str, list[str]] = defaultdict(list)
+    for name in sorted(by, key=algo_order):
+        phrases[_training(an, by[name])].append(name)
+    if len(phrases) == 1:
+        return next(iter(phrases))
+    return "training as each algorithm's rows record it (" + "; ".join(
+        f"{', '.join(names)}: {text}" for text, names in phrases.items()) + ")"
+
 
 def what_was_run(an: Analysis, wall_s: float | None = None) -> list[str]:
     """The header, from the rows: seeds, budget, what varies, what is constant, intervals."""
@@ -79,22 +129,34 @@ def what_was_run(an: Analysis, wall_s: float | None = None) -> list[str]:
     per = f"{counts[0]} per configuration" if len(counts) == 1 else f"{counts[0]}–{counts[-1]} per configuration"
     out = [WHAT_WAS_RUN, "",
            f"* **{sum(g.n for g in gs)} rows, {len(gs)} configurations**; seeds {seeds_text(all_seeds)} ({per}).",
-           f"* **Budget per cell**: {_range_text(an, 'steps', _int)} optimisation steps per fit, "
+           f"* **Budget per cell**: {_budget(an)}, "
            f"{_range_text(an, 'demos', _int)} demonstrations (+ {_range_text(an, 'heldout', _int)} held-out "
            f"trajectories), {_range_text(an, 'eval_episodes', _int)} evaluation episodes per seed."]
+    names = {str(r["algo"]): algo_name(r) for r in an.rows}
+
+    def shown(k: str) -> Callable[[Any], str]:  # an algorithm by its name (a plug-in's registered one)
+        return (lambda v: names.get(str(v), show(v))) if k == "algo" else show
+
     if an.varying:
-        out.append("* **Varying**: " + "; ".join(f"`{k}` ∈ {_range_text(an, k, show)}" for k in an.varying) + ".")
+        out.append("* **Varying**: " + "; ".join(f"`{k}` ∈ {_range_text(an, k, shown(k))}" for k in an.varying) + ".")
     const = {k: v for k, v in an.constant.items() if v is not ABSENT and k not in _BUDGET}
     if const:
-        out.append("* **Held constant**: " + ", ".join(f"`{k}` = {show(v)}" for k, v in const.items()) + ".")
+        out.append("* **Held constant**: " + ", ".join(f"`{k}` = {shown(k)(v)}" for k, v in const.items()) + ".")
     dup = sum(g.duplicates for g in gs)
     if dup:
         out.append(f"* {dup} more rows repeated a configuration's seed (rows of other code or another expert): the "
                    "later row of each seed is used.")
     out += _dataset_note(an.rows)
+    out += plugins_note(an.rows)
     stale = sum(1 for r in an.rows if r.get("stale"))
     if stale:
         out.append(f"* **{stale} of {len(an.rows)} rows are stale** (reused from other code or another expert).")
+    unchecked = [r for r in an.rows if r.get("unchecked_plugin")]
+    if unchecked:
+        names = ", ".join(f"`{n}`" for n in sorted({algo_name(r) for r in unchecked}))
+        out.append(f"* **{len(unchecked)} of {len(an.rows)} rows are of plug-ins not importable here** ({names}): read "
+                   "by their config, this code and expert; the plug-in's source digest they record (`plugins`) is "
+                   "not checked.")
     methods = sorted({interval(g.vals(k)).method for g in gs for k in ("return_mean", "mismatch")} - {"—"})
     out.append(
         "* **Statistics**: ± is the std over seeds (ddof = 1) of the per-seed mean; intervals are 95% CIs of "
@@ -364,8 +426,9 @@ def _per_method(an: Analysis) -> tuple[dict[str, list[np.ndarray]], dict[str, tu
     return per, vs
 
 
-def _aggregate_line(lab: str, tasks: list[np.ndarray], vs: tuple[list[np.ndarray], list[np.ndarray]] | None) -> str:
-    m, c = iqm_ci(tasks)
+def _aggregate_line(lab: str, tasks: list[np.ndarray], vs: tuple[list[np.ndarray], list[np.ndarray]] | None,
+                    iqm: tuple[float, CI]) -> str:
+    m, c = iqm
     few = " ⚠" if min(len(finite(t)) for t in tasks) < MIN_SEEDS else ""
     g, cg = aggregate_ci(tasks, "optimality gap")
     p, cp = probability_of_improvement_ci(*vs) if vs else (math.nan, CI(math.nan, math.nan, "—"))
@@ -373,6 +436,13 @@ def _aggregate_line(lab: str, tasks: list[np.ndarray], vs: tuple[list[np.ndarray
     return (f"| {lab} | {len(tasks)} | {runs} | {fmt(m, 3)} | {ci_text(c, 3)}{few} | "
             f"{fmt(nanmean(np.concatenate(tasks)), 3)} | {fmt(g, 3)} | {ci_text(cg, 3)}{few} | {fmt(p, 2)} | "
             f"{ci_text(cp, 2)}{few if vs else ''} |")
+
+
+def ranked_iqm(per: dict[str, list[np.ndarray]]) -> list[tuple[str, tuple[float, CI]]]:
+    """Method labels with their IQM and its CI (``stats.iqm_ci`` of their per-task scores), ranked by
+    the IQM, highest first; ties (and NaN, last) in registry order."""
+    got = {lab: iqm_ci(per[lab]) for lab in sorted(per, key=algo_order)}
+    return sorted(got.items(), key=lambda x: -x[1][0] if math.isfinite(x[1][0]) else math.inf)
 
 
 def aggregates(an: Analysis) -> list[str]:
@@ -386,10 +456,11 @@ def aggregates(an: Analysis) -> list[str]:
     per = {lab: t for lab, t in per.items() if sum(len(finite(x)) for x in t)}
     if not per:
         return []
-    lines = [_aggregate_line(lab, per[lab], vs.get(lab)) for lab in sorted(per, key=algo_order)]
+    lines = [_aggregate_line(lab, per[lab], vs.get(lab), m) for lab, m in ranked_iqm(per)]
     out = ["", f"## Aggregates over {len(by_task)} tasks (rliable-style)", "",
            "*IQM = interquartile mean (the mean of the middle 50% of runs, `scipy.stats.trim_mean(x, 0.25)`) of the "
-           "normalised score over tasks × seeds, per algorithm (the anchors expert and random left out); mean: of all "
+           "normalised score over tasks × seeds, per algorithm (the anchors expert and random left out), the rows ranked "
+           "by it (highest first; ties in registry order); mean: of all "
            "its runs; optimality gap: the mean of max(1 − score, 0) over its runs (the shortfall below the expert); "
            "P(improvement vs BC): per task, the probability that one of its runs beats one of BC's (Mann–Whitney U / "
            "(n·m), ties ½), averaged over the tasks BC has — all as in rliable (Agarwal et al., 2021). 95% CI: "
@@ -423,4 +494,10 @@ def plots_section(an: Analysis) -> list[str]:
         out.append("* Learning curves: roll-out return per iterate or round, on the algorithm's own training roll-outs, "
                    "mean ± 95% CI over seeds (mismatch too where the rows record it; dashed: BC's and the expert's "
                    "evaluation return): " + ", ".join(f"`{f}`" for f in curves) + ".")
+    hist = history_panels(an)
+    if hist:
+        names = sorted({g.label for _, gs in hist for g in gs}, key=algo_order)
+        out.append("* Training histories (" + ", ".join(f"`{n}`" for n in names) + "): each metric the algorithm logs in "
+                   "its history rows (its row's `train_history`) against its step, mean ± 95% CI over seeds: "
+                   + ", ".join(f"`{f}`" for f, _ in hist) + ".")
     return out

@@ -163,9 +163,11 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
 
 
 def check_suite(suite: Any, seeds: Sequence[int], store: Store | None = None, workers: int | None = None,
-                *, write: bool = True) -> None:
+                *, write: bool = True, plugins: bool = True) -> None:
     """The whole suite before its first cell: every cell (``check_cell``), the seeds, the worker
-    count, the environment variables and (``write``) that the results store is writable."""
+    count, the environment variables and (``write``) that the results store is writable. Without
+    ``plugins`` (a report from stored rows, which runs nothing) the cells of plug-in algorithms are
+    not checked, so their code need not be importable."""
     check_env_vars()
     if workers is not None:
         check_range("--workers", workers, 1, INT_ENV_VARS["ALICE_IL_WORKERS"], integer=True)
@@ -175,6 +177,8 @@ def check_suite(suite: Any, seeds: Sequence[int], store: Store | None = None, wo
             trust_expert(cell.expert)
     cache: dict[str, Any] = {}
     for i, cell in enumerate(suite.cells):
+        if not plugins and ":" in cell.algo:
+            continue
         try:
             check_cell(cell, seeds, None, cache)
         except ConfigError as e:
