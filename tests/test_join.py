@@ -83,7 +83,7 @@ def test_a_plugin_joins_computing_only_its_own_cells(shipped: Path, tmp_path: Pa
         ("my_knn:train", p, s) for p in ("-", "cartpole/hard") for s in (0, 1)]
     report = (tmp_path / "joiner" / "reports" / "jointest" / "report.md").read_text()
     table = report.split("## Results per configuration", 1)[1].split("\n## ", 1)[0]
-    for algo in ("bc", "bc-h", "my_knn:train"):
+    for algo in ("bc", "bc-h", "knn"):  # the plug-in by its registered name
         assert sum(f"| {algo} |" in line for line in table.splitlines()) == 2, algo  # both settings
 
 

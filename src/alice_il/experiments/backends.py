@@ -29,7 +29,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing import get_context
 from multiprocessing.connection import Connection, wait
-from pathlib import Path
 from typing import Any
 
 from alice_il.experiments.config import CellFailed, ConfigError, RunConfig
@@ -61,11 +60,14 @@ def job_label(job: Job) -> str:
 def compute(job: Job) -> list[dict[str, Any]]:
     """One job's rows (no store access; the caller stores them), or one failure record in their
     place if the job failed (``failure_of``). Only an interrupt propagates."""
+    from alice_il.experiments.plugin_rows import described, log_root
     from alice_il.experiments.runner import run_cell
 
     try:
-        return run_cell(job.cell, list(job.seeds), store=None, progress=False, skip_done=False, refs=job.refs,
-                        log_root=Path(job.log_root) if job.log_root else None)
+        with log_root(job.cell, job.seeds, job.log_root) as root:  # a plug-in's rows: plugin_rows
+            rows = run_cell(job.cell, list(job.seeds), store=None, progress=False, skip_done=False, refs=job.refs,
+                            log_root=root)
+            return described(job.cell, rows, root)
     except KeyboardInterrupt:
         raise
     except CellFailed as e:

@@ -23,7 +23,16 @@ from typing import Any
 import numpy as np
 
 from alice_il import stats
-from alice_il.experiments.groups import Analysis, Group, algo_name, is_anchor, plugins_note, role, seeds_text, setting
+from alice_il.experiments.groups import (
+    Analysis,
+    Group,
+    algo_name,
+    is_anchor,
+    plugins_note,
+    role,
+    seeds_text,
+    setting,
+)
 from alice_il.experiments.tables import ranked_iqm
 
 REGIMES = ("easy", "goldilocks", "hard")
@@ -97,7 +106,8 @@ def ranked(rows: list[dict[str, Any]]) -> list[str]:
                "return per task, averaged over the tasks of the regime (their number in brackets). vs BC: tasks where "
                "the paired 95% interval of the return difference (same seeds and demonstrations) lies above / below 0, "
                "of the tasks paired. The anchors (expert, random) are left out.*")
-    return [caption, "", *out, *(["", *plugins_note(rows)] if plugins_note(rows) else [])]
+    note = plugins_note(rows)  # the plug-ins' import paths, under the table that names them
+    return [caption, "", *out, *(["", *note] if note else [])]
 
 
 def zero_query(rows: list[dict[str, Any]]) -> list[str]:

@@ -9,21 +9,24 @@ step-like key); the runner writes them once, under the run's log folder:
 * Weights & Biases, optionally: with ``ALICE_IL_WANDB=<project>`` set and ``wandb`` installed,
   the same scalars go to a W&B run named after the log folder.
 
-``member_history(rows, seed)`` is one seed's part of the history as a plug-in's row carries it
-(``train_history``), so a report plots it from the row alone; ``read_scalars(log_dir)`` reads the
-TensorBoard scalars back (used by the tests).
+* ``history/seed<S>.json`` — each seed's part of the history (``member_history``: the step key
+  and the numeric metrics, thinned to ``ROW_HISTORY_POINTS``), which a plug-in's row carries as
+  ``train_history`` (``plugin_rows``) so that a report plots it from the row alone.
+
+``read_scalars(log_dir)`` reads the TensorBoard scalars back (used by the tests).
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from alice_il.utils import atomic_path, make_dir
+from alice_il.utils import atomic_path, atomic_write_text, make_dir, stable_hash
 
 STEP_KEYS = ("step", "round", "iteration", "t")
 NOT_METRICS = {"seed", "member", *STEP_KEYS}
@@ -65,8 +68,30 @@ def member_history(rows: list[dict[str, Any]], seed: int, limit: int = ROW_HISTO
     return out
 
 
+def cell_dir(log_root: str | Path, cfg: Any) -> Path:
+    """The folder under ``log_root`` that a cell's history goes into (``runner._run_seeds`` names it
+    so: env, algorithm and a hash of the cell's config)."""
+    return Path(log_root) / (f"{cfg.env.replace('/', '_').replace(':', '_')}-{cfg.algo.replace(':', '_')}-"
+                             f"{stable_hash(cfg.cell())}")
+
+
+def seed_file(log_dir: str | Path, seed: int) -> Path:
+    """Where ``write_history`` puts seed ``seed``'s part of the history."""
+    return Path(log_dir) / "history" / f"seed{int(seed)}.json"
+
+
+def read_member_history(log_dir: str | Path, seed: int) -> list[dict[str, Any]] | None:
+    """Seed ``seed``'s history as ``write_history`` wrote it under ``log_dir``; None if there is none."""
+    p = seed_file(log_dir, seed)
+    if not p.is_file():
+        return None
+    got = json.loads(p.read_text())
+    return got if isinstance(got, list) else None
+
+
 def write_history(log_dir: str | Path, rows: list[dict[str, Any]]) -> None:
-    """Write ``rows`` as ``log_dir/metrics.csv`` and TensorBoard scalars (see the module docstring)."""
+    """Write ``rows`` as ``log_dir/metrics.csv``, each seed's part as ``history/seed<S>.json`` and
+    TensorBoard scalars (see the module docstring)."""
     if not rows:
         return
     log_dir = make_dir(log_dir)
@@ -75,6 +100,9 @@ def write_history(log_dir: str | Path, rows: list[dict[str, Any]]) -> None:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
+    for seed in sorted({r["seed"] for r in rows if isinstance(r.get("seed"), int) and not isinstance(r["seed"], bool)}):
+        make_dir(seed_file(log_dir, seed).parent)
+        atomic_write_text(seed_file(log_dir, seed), json.dumps(member_history(rows, seed), allow_nan=False))
     per_seed: dict[Any, int] = defaultdict(int)
     try:
         from torch.utils.tensorboard import SummaryWriter

@@ -60,6 +60,7 @@ NOT_RESULT_AFFECTING = frozenset({
     "published.py",  # the tables the docs publish
     "experiments/diagnose.py",  # the diagnose command
     "experiments/logs.py",  # training-history files
+    "experiments/plugin_rows.py",  # a plug-in row's name, needs and history (recorded, never in a key)
     "experiments/leaderboard.py",  # the ranked tables
     "experiments/migrate.py",  # re-keys verified rows
     "experiments/shipped.py",  # reads the shipped rows

@@ -22,7 +22,7 @@ from alice_il.algorithms.fit import FitConfig
 from alice_il.data import Noise, RandomPolicy, collect_demos
 from alice_il.envs import Space, make, space_of, supports_state
 from alice_il.experiments.config import CellFailed, ConfigError, RunConfig, env_kwargs_of, json_ready, to_dict
-from alice_il.experiments.logs import member_history, write_history
+from alice_il.experiments.logs import write_history
 from alice_il.experiments.provenance import code_digest, demos_digest, module_digest, platform_info
 from alice_il.experiments.store import Store, row_digest
 from alice_il.experiments.validate import check_cell
@@ -168,18 +168,16 @@ def row_key(config: dict[str, Any], code: str, expert: str | None, plugins: dict
                        n=20)
 
 
-def plugin_record(cfg: RunConfig, spec: api.Spec, needs: frozenset[str] = frozenset()) -> dict[str, Any]:
+def plugin_record(cfg: RunConfig, spec: api.Spec) -> dict[str, Any]:
     """What a row records of its plug-ins: import paths, versions (a module's ``__version__``) and
-    source digests; of a plug-in algorithm also its registered name and what it needs, so a report
-    reads them from the row without the plug-in's code; empty for built-ins."""
+    source digests; empty for built-ins."""
     digests = plugin_digests(cfg)
     if not digests:
         return {}
     out: dict[str, Any] = {"plugins": digests}
     if ":" in cfg.algo:
         module = importlib.import_module(cfg.algo.split(":", 1)[0])
-        out.update(algo_source=spec.source, algo_version=getattr(module, "__version__", None), algo_name=spec.name,
-                   algo_needs=sorted(needs))
+        out.update(algo_source=spec.source, algo_version=getattr(module, "__version__", None))
     return out
 
 
@@ -385,8 +383,7 @@ def _run_seeds(cfg: RunConfig, todo: list[int], store: Store | None, suite: str 
             write_history(log_root / f"{cfg.env.replace('/', '_').replace(':', '_')}-{cfg.algo.replace(':', '_')}-"
                           f"{stable_hash(cfg.cell())}", result.history)
         provenance = {"version": __version__, "code_digest": code_digest(cfg.algo), "expert_id": expert.id,
-                      "expert_digest": expert_digest(expert), "platform": platform_info(),
-                      **plugin_record(cfg, spec, needs)}
+                      "expert_digest": expert_digest(expert), "platform": platform_info(), **plugin_record(cfg, spec)}
         out = []
         for i, (s, trained) in enumerate(zip(todo, result.members)):
             t_eval = time.perf_counter()
@@ -424,8 +421,6 @@ def _run_seeds(cfg: RunConfig, todo: list[int], store: Store | None, suite: str 
                 "params": cfg.params,
                 "config": config,
             }
-            if "algo_name" in provenance:  # a plug-in's history travels in its rows (built-in rows are as they were)
-                row["train_history"] = member_history(result.history, s)
             row.update({k: v for k, v in trained.info.items() if k not in row})  # never over computed fields
             row["expert_queries"] = queries[i]
             for name, other in trained.also_evaluate.items():

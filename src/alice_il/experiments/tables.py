@@ -121,6 +121,44 @@ def _budget(an: Analysis) -> str:
         f"{', '.join(names)}: {text}" for text, names in phrases.items()) + ")"
 
 
+def _config_lines(an: Analysis) -> list[str]:
+    """The header's fields that vary (with their values) and those held constant; an algorithm by
+    its name (a plug-in's registered one)."""
+    names = {str(r["algo"]): algo_name(r) for r in an.rows}
+
+    def shown(k: str) -> Callable[[Any], str]:
+        return (lambda v: names.get(str(v), show(v))) if k == "algo" else show
+
+    out = []
+    if an.varying:
+        out.append("* **Varying**: " + "; ".join(f"`{k}` ∈ {_range_text(an, k, shown(k))}" for k in an.varying) + ".")
+    const = {k: v for k, v in an.constant.items() if v is not ABSENT and k not in _BUDGET}
+    if const:
+        out.append("* **Held constant**: " + ", ".join(f"`{k}` = {shown(k)(v)}" for k, v in const.items()) + ".")
+    return out
+
+
+def _row_notes(an: Analysis) -> list[str]:
+    """The header's notes on the rows: repeated seeds, datasets, plug-ins, stale rows, and rows of
+    plug-ins that ``--report-only`` found without their code."""
+    out = []
+    dup = sum(g.duplicates for g in an.groups)
+    if dup:
+        out.append(f"* {dup} more rows repeated a configuration's seed (rows of other code or another expert): the "
+                   "later row of each seed is used.")
+    out += _dataset_note(an.rows) + plugins_note(an.rows)
+    stale = sum(1 for r in an.rows if r.get("stale"))
+    if stale:
+        out.append(f"* **{stale} of {len(an.rows)} rows are stale** (reused from other code or another expert).")
+    unchecked = [r for r in an.rows if r.get("unchecked_plugin")]
+    if unchecked:
+        names = ", ".join(f"`{n}`" for n in sorted({algo_name(r) for r in unchecked}))
+        out.append(f"* **{len(unchecked)} of {len(an.rows)} rows are of plug-ins not importable here** ({names}): read "
+                   "by their config, this code and expert; the plug-in's source digest they record (`plugins`) is "
+                   "not checked.")
+    return out
+
+
 def what_was_run(an: Analysis, wall_s: float | None = None) -> list[str]:
     """The header, from the rows: seeds, budget, what varies, what is constant, intervals."""
     gs = an.groups
@@ -132,31 +170,7 @@ def what_was_run(an: Analysis, wall_s: float | None = None) -> list[str]:
            f"* **Budget per cell**: {_budget(an)}, "
            f"{_range_text(an, 'demos', _int)} demonstrations (+ {_range_text(an, 'heldout', _int)} held-out "
            f"trajectories), {_range_text(an, 'eval_episodes', _int)} evaluation episodes per seed."]
-    names = {str(r["algo"]): algo_name(r) for r in an.rows}
-
-    def shown(k: str) -> Callable[[Any], str]:  # an algorithm by its name (a plug-in's registered one)
-        return (lambda v: names.get(str(v), show(v))) if k == "algo" else show
-
-    if an.varying:
-        out.append("* **Varying**: " + "; ".join(f"`{k}` ∈ {_range_text(an, k, shown(k))}" for k in an.varying) + ".")
-    const = {k: v for k, v in an.constant.items() if v is not ABSENT and k not in _BUDGET}
-    if const:
-        out.append("* **Held constant**: " + ", ".join(f"`{k}` = {shown(k)(v)}" for k, v in const.items()) + ".")
-    dup = sum(g.duplicates for g in gs)
-    if dup:
-        out.append(f"* {dup} more rows repeated a configuration's seed (rows of other code or another expert): the "
-                   "later row of each seed is used.")
-    out += _dataset_note(an.rows)
-    out += plugins_note(an.rows)
-    stale = sum(1 for r in an.rows if r.get("stale"))
-    if stale:
-        out.append(f"* **{stale} of {len(an.rows)} rows are stale** (reused from other code or another expert).")
-    unchecked = [r for r in an.rows if r.get("unchecked_plugin")]
-    if unchecked:
-        names = ", ".join(f"`{n}`" for n in sorted({algo_name(r) for r in unchecked}))
-        out.append(f"* **{len(unchecked)} of {len(an.rows)} rows are of plug-ins not importable here** ({names}): read "
-                   "by their config, this code and expert; the plug-in's source digest they record (`plugins`) is "
-                   "not checked.")
+    out += _config_lines(an) + _row_notes(an)
     methods = sorted({interval(g.vals(k)).method for g in gs for k in ("return_mean", "mismatch")} - {"—"})
     out.append(
         "* **Statistics**: ± is the std over seeds (ddof = 1) of the per-seed mean; intervals are 95% CIs of "
