@@ -149,3 +149,35 @@ def late_release(tr, slack: int = 5) -> bool:
     clear = g2 + int(tr.states[0, 5])
     a = tr.acts[clear:]
     return bool(len(a) > slack and np.all(a[: slack + 1] == yl.BRAKE))
+
+
+def _stepwise_stop_distance(v: np.ndarray, p: yl.Params) -> np.ndarray:
+    u, dist = v.copy(), np.zeros_like(v)
+    for _ in range(int(np.ceil(p.v_max / (p.decel * p.dt))) + 1):
+        nxt = np.maximum(u - p.decel * p.dt, 0.0)
+        dist += 0.5 * (u + nxt) * p.dt
+        u = nxt
+    return dist
+
+
+def _stepwise_steps_to_line(d: np.ndarray, v: np.ndarray, p: yl.Params, max_steps: int = 12) -> np.ndarray:
+    dist, u, n = d.copy(), v.copy(), np.full(d.shape, max_steps + 1, dtype=np.int64)
+    for k in range(1, max_steps + 1):
+        nxt = np.minimum(u + p.accel * p.dt, p.v_max)
+        dist = dist - 0.5 * (u + nxt) * p.dt
+        u = nxt
+        n = np.where((n > max_steps) & (dist <= 0), k, n)
+    return n
+
+
+@pytest.mark.parametrize("p", [yl.DEFAULT, yl.Params(dt=0.3, accel=2.5, decel=3.3, v_max=13.7)])
+def test_vectorised_braking_and_throttle_distances_equal_stepping_bit_for_bit(p):
+    # the expert's vectorised distances are the floats of stepping one step at a time, speeds
+    # above v_max (a float32 observation times v_max) included, so its actions do not change
+    rng = np.random.default_rng(1)
+    v = np.concatenate([rng.random(4000).astype(np.float32).astype(np.float64) * 14.0,
+                        [0.0, p.v_max, p.v_max + 2e-6, 14.2, 1e-9, 2.0, 4.0]])
+    d = np.concatenate([rng.uniform(-20, 130, 2000), np.round(rng.uniform(-5, 60, len(v) - 2000) * 4) / 4])
+    np.testing.assert_array_equal(yl.stop_distance(v, p), _stepwise_stop_distance(v, p))
+    np.testing.assert_array_equal(yl.steps_to_line(d, v, p), _stepwise_steps_to_line(d, v, p))
+    assert yl.steps_to_line(np.array(30.0), np.array(7.0), p).shape == ()

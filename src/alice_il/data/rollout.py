@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -71,6 +72,28 @@ def _envs(env_id: str, env_kwargs: dict[str, Any], n: int) -> list[Any]:
     return pool[:n]
 
 
+#: Wrappers whose ``step`` only checks and counts: a roll-out steps the bare env under them
+#: itself (the wrappers' calls cost as much as a classic env's physics) and applies
+#: ``TimeLimit``'s truncation from its own step counter.
+_PASS_THROUGH = (gym.wrappers.TimeLimit, gym.wrappers.OrderEnforcing, gym.wrappers.PassiveEnvChecker)
+
+
+def _fast_step(env: Any) -> tuple[Callable[[Any], tuple], int]:
+    """``(step, limit)``: the bare env's ``step`` and the ``TimeLimit`` horizon (0: none) when
+    every wrapper around the env is one of ``_PASS_THROUGH`` (the stack ``gymnasium.make``
+    builds) and the passive checker has checked its first step; else ``(env.step, 0)``.
+    The results are the wrapped env's, bit for bit: ``OrderEnforcing`` only refuses a step
+    before a reset (a roll-out resets first) and ``TimeLimit`` truncates at ``limit``."""
+    e, limit = env, 0
+    while isinstance(e, gym.Wrapper):
+        if type(e) not in _PASS_THROUGH or (type(e) is gym.wrappers.PassiveEnvChecker and not e.checked_step):
+            return env.step, 0
+        if type(e) is gym.wrappers.TimeLimit:
+            limit = int(e._max_episode_steps) if limit == 0 else min(limit, int(e._max_episode_steps))
+        e = e.env
+    return e.step, limit
+
+
 StartFn = Callable[[int], tuple[np.ndarray, int] | tuple[np.ndarray, int, np.ndarray] | None]
 
 
@@ -117,6 +140,7 @@ def rollout(
     episode = np.full(n_envs, -1, dtype=np.int64)
     rngs: list[np.random.Generator | None] = [None] * n_envs
     states: list[list[np.ndarray] | None] = [None] * n_envs
+    steppers: list[tuple[Callable[[Any], tuple], int]] = [(e.step, 0) for e in envs]
     next_ep = 0
     cur_obs = np.zeros((n_envs,) + space.obs_shape, dtype=np.float32)
     cur_t = np.zeros(n_envs, dtype=np.int64)
@@ -142,6 +166,7 @@ def rollout(
         if k:
             cur_prev[j] = prev
         episode[j], length[j] = i, 0
+        steppers[j] = _fast_step(env)
         rngs[j] = np.random.default_rng([seed, i, 7]) if noise is not None else None
         states[j] = [get_state(env)] if record_states else None
 
@@ -162,7 +187,6 @@ def rollout(
     for j in range(n_envs):
         start_episode(j)
     active = np.arange(n_envs)
-    rew = np.zeros(n_envs, dtype=np.float64)
     bar = tqdm(total=n_episodes, desc=desc, disable=None if progress else True, leave=False)
     while len(done_trajs) < n_episodes:
         if int(length[active].max()) >= cap:  # grow every buffer along time
@@ -176,8 +200,8 @@ def rollout(
         bad = action_problem(raw, len(obs), space)
         if bad:
             raise DataError(f"policy {type(policy).__name__} returned actions with {bad} on {env_id}; it must return valid actions")
-        intended = raw.reshape((len(obs), *space.act_shape)).astype(act_dtype)
-        labels = np.asarray(labeler.label(obs)).astype(act_dtype) if labeler is not None else intended
+        intended = raw.reshape((len(obs), *space.act_shape)).astype(act_dtype, copy=False)
+        labels = np.asarray(labeler.label(obs)).astype(act_dtype, copy=False) if labeler is not None else intended
         executed = intended
         if noise is not None:
             executed = np.concatenate([noise.apply(intended[r : r + 1], space, rngs[j]) for r, j in enumerate(active)])  # type: ignore[arg-type]
@@ -187,15 +211,22 @@ def rollout(
         buf_lab[active, t_idx] = labels
         env_actions = executed.tolist() if space.discrete else list(executed)
         ended: list[tuple[int, bool, bool]] = []
+        next_obs: list[Any] = []
+        step_rews: list[Any] = []
+        elapsed = (cur_t[active] + 1).tolist()
         for row, j in enumerate(active.tolist()):
-            o, r, term, trunc, _ = envs[j].step(env_actions[row])
-            cur_obs[j] = o
-            rew[row] = r
+            step, limit = steppers[j]
+            o, r, term, trunc, _ = step(env_actions[row])
+            next_obs.append(o)
+            step_rews.append(r)
+            if limit and elapsed[row] >= limit:
+                trunc = True
             if term or trunc:
                 ended.append((j, bool(term), bool(trunc)))
             if record_states:
                 states[j].append(get_state(envs[j]))  # type: ignore[union-attr]
-        buf_rew[active, t_idx] = rew[: len(active)]
+        cur_obs[active] = np.asarray(next_obs)
+        buf_rew[active, t_idx] = step_rews
         length[active] += 1
         cur_t[active] += 1
         if k:

@@ -110,28 +110,33 @@ def crosswalk_at(t: int, t_yellow: int, lag: int, p: Params = DEFAULT) -> bool:
     return red_start + p.walk_delay <= t < red_start + p.red + lag
 
 
+def _speeds(v: np.ndarray, change: float, n: int, clamp: Any, bound: float) -> np.ndarray:
+    """(..., n + 1): v and the speeds after each of n steps of ``change``, each clamped at
+    ``bound`` (``clamp`` is np.minimum or np.maximum; v itself is not). The additions run left to
+    right, so these are the floats of stepping and clamping one step at a time (a clamped speed
+    stays clamped)."""
+    u = np.asarray(v, dtype=np.float64)[..., None]
+    after = np.add.accumulate(np.concatenate([u, np.full(u.shape[:-1] + (n,), change)], axis=-1), axis=-1)[..., 1:]
+    return np.concatenate([u, clamp(after, bound)], axis=-1)
+
+
+def _step_lengths(u: np.ndarray, p: Params) -> np.ndarray:
+    """Distance covered in each step between consecutive speeds (trapezoid)."""
+    return 0.5 * (u[..., :-1] + u[..., 1:]) * p.dt
+
+
 def stop_distance(v: np.ndarray, p: Params = DEFAULT) -> np.ndarray:
     """Distance covered braking from speed v to rest under the discrete dynamics."""
-    u = np.asarray(v, dtype=np.float64).copy()
-    dist = np.zeros_like(u)
-    for _ in range(math.ceil(p.v_max / (p.decel * p.dt)) + 1):
-        nxt = np.maximum(u - p.decel * p.dt, 0.0)
-        dist += 0.5 * (u + nxt) * p.dt
-        u = nxt
-    return dist
+    u = _speeds(v, -p.decel * p.dt, math.ceil(p.v_max / (p.decel * p.dt)) + 1, np.maximum, 0.0)
+    return np.add.accumulate(_step_lengths(u, p), axis=-1)[..., -1]  # left to right, as a running sum
 
 
 def steps_to_line(d: np.ndarray, v: np.ndarray, p: Params = DEFAULT, max_steps: int = 12) -> np.ndarray:
     """Steps to reach the stop line at full throttle (max_steps + 1 if not within max_steps)."""
-    dist = np.asarray(d, dtype=np.float64).copy()
-    u = np.asarray(v, dtype=np.float64).copy()
-    n = np.full(dist.shape, max_steps + 1, dtype=np.int64)
-    for k in range(1, max_steps + 1):
-        nxt = np.minimum(u + p.accel * p.dt, p.v_max)
-        dist = dist - 0.5 * (u + nxt) * p.dt
-        u = nxt
-        n = np.where((n > max_steps) & (dist <= 0), k, n)
-    return n
+    u = _speeds(v, p.accel * p.dt, max_steps, np.minimum, p.v_max)
+    seq = np.concatenate([np.asarray(d, dtype=np.float64)[..., None], _step_lengths(u, p)], axis=-1)
+    reached = np.subtract.accumulate(seq, axis=-1)[..., 1:] <= 0  # distance left after steps 1..max_steps
+    return np.where(reached.any(axis=-1), reached.argmax(axis=-1) + 1, max_steps + 1).astype(np.int64)
 
 
 def decide(d: np.ndarray, v: np.ndarray, phase: np.ndarray, since: np.ndarray, crosswalk: np.ndarray,
