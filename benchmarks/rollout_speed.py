@@ -9,7 +9,9 @@ Every classic env is measured: CartPole-v1, Acrobot-v1, MountainCar-v0, Pendulum
 shipped experts, and alice_il/YellowLight-v0 with its scripted expert; Hopper-v5 with a learner
 MLP (512, 512) (the paper's MuJoCo learner, compute-bound: no target). The policy acts through
 ``alice_il.data.rollout`` (32 synchronous envs, one batched call per step); expert labelling is
-measured too (``labeler=`` a second policy of the same size, the on-policy mismatch path).
+measured too (``labeler=`` a second policy of the same size, the on-policy mismatch path), and
+a roll-out of uniformly random actions (``RandomPolicy``: the raw loop's actions, next to no
+policy cost), which isolates the roll-out's own overhead from the policy's forward pass.
 Targets on the classic envs: ≥ 0.85× raw stepping, ≥ 0.8× with labelling.
 
     python benchmarks/rollout_speed.py [--steps 20000] [--envs CartPole-v1,...] [--json]
@@ -31,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from alice_il.data import rollout
+from alice_il.data import RandomPolicy, rollout
 from alice_il.envs import make, space_of
 from alice_il.policies import EnsembleMLP, LearnerPolicy, PolicyConfig, feature_dim, out_dim
 
@@ -102,13 +104,16 @@ def rollout_steps_per_s(env_id: str, policy: Any, steps: int, labeler: object = 
 
 def measure(env_id: str, spec: Any, steps: int, rounds: int) -> dict[str, Any]:
     pol = acting_policy(env_id, spec)
-    raw = ours = lab = 0.0
+    rand = RandomPolicy(space_of(make(env_id)), seed=0)
+    raw = ours = lab = machinery = 0.0
     for _ in range(rounds):
         raw = max(raw, raw_steps_per_s(env_id, steps))
+        machinery = max(machinery, rollout_steps_per_s(env_id, rand, steps))
         ours = max(ours, rollout_steps_per_s(env_id, pol, steps))
         lab = max(lab, rollout_steps_per_s(env_id, pol, steps, labeler=AsLabeler(pol)))
     return {"raw_steps_per_s": round(raw), "rollout_steps_per_s": round(ours), "ratio": round(ours / raw, 3),
-            "labelled_steps_per_s": round(lab), "labelled_ratio": round(lab / raw, 3)}
+            "labelled_steps_per_s": round(lab), "labelled_ratio": round(lab / raw, 3),
+            "random_policy_steps_per_s": round(machinery), "random_policy_ratio": round(machinery / raw, 3)}
 
 
 def main() -> None:
@@ -136,7 +141,8 @@ def main() -> None:
         t1 = f", target >= {TARGET}x" if tgt else ""
         t2 = f", target >= {TARGET_LABELLED}x" if tgt else ""
         print(f"{env_id:24s} raw env.step {r['raw_steps_per_s']:7d}/s   rollout+policy {r['rollout_steps_per_s']:7d}/s "
-              f"({r['ratio']:.2f}x{t1})   + expert labels {r['labelled_steps_per_s']:7d}/s ({r['labelled_ratio']:.2f}x{t2})")
+              f"({r['ratio']:.2f}x{t1})   + expert labels {r['labelled_steps_per_s']:7d}/s ({r['labelled_ratio']:.2f}x{t2})"
+              f"   random policy {r['random_policy_steps_per_s']:7d}/s ({r['random_policy_ratio']:.2f}x)")
     print(f"peak RSS {res['peak_rss_mb']} MB")
 
 

@@ -94,6 +94,17 @@ def _fast_step(env: Any) -> tuple[Callable[[Any], tuple], int]:
     return e.step, limit
 
 
+def _step_envs(fns: list[Callable[[Any], tuple]], limits: list[int], rows: list[int], actions: list[Any],
+               elapsed: list[int]) -> tuple[list[Any], list[Any], list[tuple[int, bool, bool]]]:
+    """Step each env once: ``fns[i](actions[i])``. Returns the observations, the rewards and the
+    (slot, terminated, truncated) of the episodes that end; ``limits[i] > 0`` truncates at
+    ``elapsed[i]`` (the env's step count after this step) ``>= limits[i]``, as ``TimeLimit``."""
+    outs = [fn(a) for fn, a in zip(fns, actions)]
+    ended = [(j, bool(o[2]), bool(o[3]) or 0 < lim <= t) for j, o, lim, t in zip(rows, outs, limits, elapsed)
+             if o[2] or o[3] or 0 < lim <= t]
+    return [o[0] for o in outs], [o[1] for o in outs], ended
+
+
 StartFn = Callable[[int], tuple[np.ndarray, int] | tuple[np.ndarray, int, np.ndarray] | None]
 
 
@@ -140,7 +151,8 @@ def rollout(
     episode = np.full(n_envs, -1, dtype=np.int64)
     rngs: list[np.random.Generator | None] = [None] * n_envs
     states: list[list[np.ndarray] | None] = [None] * n_envs
-    steppers: list[tuple[Callable[[Any], tuple], int]] = [(e.step, 0) for e in envs]
+    fns: list[Callable[[Any], tuple]] = [e.step for e in envs]  # how each env steps, and its TimeLimit horizon
+    limits = [0] * n_envs
     next_ep = 0
     cur_obs = np.zeros((n_envs,) + space.obs_shape, dtype=np.float32)
     cur_t = np.zeros(n_envs, dtype=np.int64)
@@ -166,7 +178,7 @@ def rollout(
         if k:
             cur_prev[j] = prev
         episode[j], length[j] = i, 0
-        steppers[j] = _fast_step(env)
+        fns[j], limits[j] = _fast_step(env)
         rngs[j] = np.random.default_rng([seed, i, 7]) if noise is not None else None
         states[j] = [get_state(env)] if record_states else None
 
@@ -210,20 +222,11 @@ def rollout(
         buf_act[active, t_idx] = executed
         buf_lab[active, t_idx] = labels
         env_actions = executed.tolist() if space.discrete else list(executed)
-        ended: list[tuple[int, bool, bool]] = []
-        next_obs: list[Any] = []
-        step_rews: list[Any] = []
-        elapsed = (cur_t[active] + 1).tolist()
-        for row, j in enumerate(active.tolist()):
-            step, limit = steppers[j]
-            o, r, term, trunc, _ = step(env_actions[row])
-            next_obs.append(o)
-            step_rews.append(r)
-            if limit and elapsed[row] >= limit:
-                trunc = True
-            if term or trunc:
-                ended.append((j, bool(term), bool(trunc)))
-            if record_states:
+        rows = active.tolist()
+        next_obs, step_rews, ended = _step_envs([fns[j] for j in rows], [limits[j] for j in rows], rows, env_actions,
+                                                (cur_t[active] + 1).tolist())
+        if record_states:
+            for j in rows:
                 states[j].append(get_state(envs[j]))  # type: ignore[union-attr]
         cur_obs[active] = np.asarray(next_obs)
         buf_rew[active, t_idx] = step_rews
