@@ -59,3 +59,24 @@ def test_time_indexed_policy_acts_per_step_and_round_trips(tmp_path):
     assert ti.act(obs, np.zeros((4, 0)), t).tolist() == [1, 0, 1, 1]
     back = load_time_indexed(save_time_indexed(ti, tmp_path / "ti"))
     assert back.act(obs, np.zeros((4, 0)), t).tolist() == [1, 0, 1, 1]
+
+
+def test_numpy_act_follows_in_place_training_and_a_new_model():
+    # act() keeps NumPy views of the weights between calls: an optimiser's in-place update and a
+    # swapped model must both show in the next actions, exactly as the torch forward computes them
+    pol, space = _policy("Pendulum-v1", hidden=(8,))
+    obs = np.random.default_rng(0).normal(size=(16, 3)).astype(np.float32)
+    prev = np.zeros((16, 0))
+    before = pol.act(obs, prev, None)
+    opt = torch.optim.SGD(pol.model.parameters(), lr=0.5)
+    pol.model(torch.from_numpy(obs)[None]).sum().backward()
+    opt.step()
+    after = pol.act(obs, prev, None)
+    assert not np.array_equal(after, before)
+    fresh, _ = _policy("Pendulum-v1", hidden=(8,))
+    with torch.no_grad():
+        for p, q in zip(fresh.model.parameters(), pol.model.parameters()):
+            p.copy_(q)
+    np.testing.assert_array_equal(fresh.act(obs, prev, None), after)
+    pol.model = EnsembleMLP(pol.model.sizes, 1, seeds=[3])
+    np.testing.assert_array_equal(pol.act(obs, prev, None), before)

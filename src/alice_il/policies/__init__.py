@@ -243,10 +243,22 @@ class LearnerPolicy:
     std: np.ndarray
     model: EnsembleMLP
     info: dict = field(default_factory=dict)
+    _np: tuple[tuple[int, ...], list[tuple[np.ndarray, np.ndarray]]] = field(
+        default=((), []), init=False, repr=False, compare=False)
 
     @property
     def history(self) -> int:
         return self.cfg.history
+
+    def _np_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """NumPy views of the weights, (out, in) and (out,) per layer. Views share the parameters'
+        memory, so in-place training shows through; they are rebuilt when a parameter's storage
+        moves (building them costs more than a roll-out step's forward pass)."""
+        key = tuple(q.data_ptr() for q in self.model.parameters())
+        if key != self._np[0]:
+            layers = [(w.detach().numpy()[0], b.detach().numpy()[0, :, 0]) for w, b in zip(self.model.weights, self.model.biases)]
+            self._np = (key, layers)
+        return self._np[1]
 
     def outputs(self, obs: np.ndarray, prev_actions: np.ndarray) -> torch.Tensor:
         x = (features(obs, prev_actions, self.cfg, self.space) - self.mean) / self.std
@@ -257,8 +269,7 @@ class LearnerPolicy:
         """Greedy actions for a batch. Runs in NumPy on views of the weights: for the small
         batches of a roll-out this is several times faster than dispatching torch ops."""
         h = (features(obs, prev_actions, self.cfg, self.space) - self.mean) / self.std
-        layers = [(w.detach().numpy()[0], b.detach().numpy()[0, :, 0]) for w, b in zip(self.model.weights, self.model.biases)]
-        h = mlp(h, layers, lambda x, w, b: x @ w.T + b, NP_ACTIVATIONS[self.cfg.activation])
+        h = mlp(h, self._np_layers(), lambda x, w, b: x @ w.T + b, NP_ACTIVATIONS[self.cfg.activation])
         if self.cfg.head == "categorical":
             return h.argmax(-1).astype(np.int64)
         low, high = self.space.low, self.space.high
