@@ -39,7 +39,6 @@ from alice_il.experts import load_expert
 from alice_il.policies import EnsembleMLP, PolicyConfig
 from alice_il.types import flatten
 
-
 clock = time.process_time
 
 
