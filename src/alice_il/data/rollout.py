@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -71,6 +72,39 @@ def _envs(env_id: str, env_kwargs: dict[str, Any], n: int) -> list[Any]:
     return pool[:n]
 
 
+#: Wrappers whose ``step`` only checks and counts: a roll-out steps the bare env under them
+#: itself (the wrappers' calls cost as much as a classic env's physics) and applies
+#: ``TimeLimit``'s truncation from its own step counter.
+_PASS_THROUGH = (gym.wrappers.TimeLimit, gym.wrappers.OrderEnforcing, gym.wrappers.PassiveEnvChecker)
+
+
+def _fast_step(env: Any) -> tuple[Callable[[Any], tuple], int]:
+    """``(step, limit)``: the bare env's ``step`` and the ``TimeLimit`` horizon (0: none) when
+    every wrapper around the env is one of ``_PASS_THROUGH`` (the stack ``gymnasium.make``
+    builds) and the passive checker has checked its first step; else ``(env.step, 0)``.
+    The results are the wrapped env's, bit for bit: ``OrderEnforcing`` only refuses a step
+    before a reset (a roll-out resets first) and ``TimeLimit`` truncates at ``limit``."""
+    e, limit = env, 0
+    while isinstance(e, gym.Wrapper):
+        if type(e) not in _PASS_THROUGH or (type(e) is gym.wrappers.PassiveEnvChecker and not e.checked_step):
+            return env.step, 0
+        if type(e) is gym.wrappers.TimeLimit:
+            limit = int(e._max_episode_steps) if limit == 0 else min(limit, int(e._max_episode_steps))
+        e = e.env
+    return e.step, limit
+
+
+def _step_envs(fns: list[Callable[[Any], tuple]], limits: list[int], rows: list[int], actions: list[Any],
+               elapsed: list[int]) -> tuple[list[Any], list[Any], list[tuple[int, bool, bool]]]:
+    """Step each env once: ``fns[i](actions[i])``. Returns the observations, the rewards and the
+    (slot, terminated, truncated) of the episodes that end; ``limits[i] > 0`` truncates at
+    ``elapsed[i]`` (the env's step count after this step) ``>= limits[i]``, as ``TimeLimit``."""
+    outs = [fn(a) for fn, a in zip(fns, actions)]
+    ended = [(j, bool(o[2]), bool(o[3]) or 0 < lim <= t) for j, o, lim, t in zip(rows, outs, limits, elapsed)
+             if o[2] or o[3] or 0 < lim <= t]
+    return [o[0] for o in outs], [o[1] for o in outs], ended
+
+
 StartFn = Callable[[int], tuple[np.ndarray, int] | tuple[np.ndarray, int, np.ndarray] | None]
 
 
@@ -117,6 +151,8 @@ def rollout(
     episode = np.full(n_envs, -1, dtype=np.int64)
     rngs: list[np.random.Generator | None] = [None] * n_envs
     states: list[list[np.ndarray] | None] = [None] * n_envs
+    fns: list[Callable[[Any], tuple]] = [e.step for e in envs]  # how each env steps, and its TimeLimit horizon
+    limits = [0] * n_envs
     next_ep = 0
     cur_obs = np.zeros((n_envs,) + space.obs_shape, dtype=np.float32)
     cur_t = np.zeros(n_envs, dtype=np.int64)
@@ -142,6 +178,7 @@ def rollout(
         if k:
             cur_prev[j] = prev
         episode[j], length[j] = i, 0
+        fns[j], limits[j] = _fast_step(env)
         rngs[j] = np.random.default_rng([seed, i, 7]) if noise is not None else None
         states[j] = [get_state(env)] if record_states else None
 
@@ -162,7 +199,6 @@ def rollout(
     for j in range(n_envs):
         start_episode(j)
     active = np.arange(n_envs)
-    rew = np.zeros(n_envs, dtype=np.float64)
     bar = tqdm(total=n_episodes, desc=desc, disable=None if progress else True, leave=False)
     while len(done_trajs) < n_episodes:
         if int(length[active].max()) >= cap:  # grow every buffer along time
@@ -176,8 +212,8 @@ def rollout(
         bad = action_problem(raw, len(obs), space)
         if bad:
             raise DataError(f"policy {type(policy).__name__} returned actions with {bad} on {env_id}; it must return valid actions")
-        intended = raw.reshape((len(obs), *space.act_shape)).astype(act_dtype)
-        labels = np.asarray(labeler.label(obs)).astype(act_dtype) if labeler is not None else intended
+        intended = raw.reshape((len(obs), *space.act_shape)).astype(act_dtype, copy=False)
+        labels = np.asarray(labeler.label(obs)).astype(act_dtype, copy=False) if labeler is not None else intended
         executed = intended
         if noise is not None:
             executed = np.concatenate([noise.apply(intended[r : r + 1], space, rngs[j]) for r, j in enumerate(active)])  # type: ignore[arg-type]
@@ -186,16 +222,14 @@ def rollout(
         buf_act[active, t_idx] = executed
         buf_lab[active, t_idx] = labels
         env_actions = executed.tolist() if space.discrete else list(executed)
-        ended: list[tuple[int, bool, bool]] = []
-        for row, j in enumerate(active.tolist()):
-            o, r, term, trunc, _ = envs[j].step(env_actions[row])
-            cur_obs[j] = o
-            rew[row] = r
-            if term or trunc:
-                ended.append((j, bool(term), bool(trunc)))
-            if record_states:
+        rows = active.tolist()
+        next_obs, step_rews, ended = _step_envs([fns[j] for j in rows], [limits[j] for j in rows], rows, env_actions,
+                                                (cur_t[active] + 1).tolist())
+        if record_states:
+            for j in rows:
                 states[j].append(get_state(envs[j]))  # type: ignore[union-attr]
-        buf_rew[active, t_idx] = rew[: len(active)]
+        cur_obs[active] = np.asarray(next_obs)
+        buf_rew[active, t_idx] = step_rews
         length[active] += 1
         cur_t[active] += 1
         if k:
