@@ -159,3 +159,33 @@ def test_progress_bars_stay_off_when_stderr_is_not_a_terminal(pd_expert, capsys)
     dagger.train(task, DaggerConfig(rounds=1, episodes=1))
     err = capsys.readouterr().err
     assert "\r" not in err and "dagger" not in err
+
+
+def test_round_budget_proportional_retrains_steps_times_episodes_over_demos(pd_expert, monkeypatch):
+    """round_budget = "proportional": each retrain runs ⌈bc.fit.steps · episodes / demos⌉ steps (at
+    most bc.fit.steps); round_steps, when set, is the budget; "full" keeps bc.fit.steps."""
+    assert DaggerConfig(round_budget="proportional").retrain_steps(10_000, 25) == 4000
+    assert DaggerConfig(round_budget="proportional", episodes=3).retrain_steps(100, 7) == 43  # ⌈42.9⌉
+    assert DaggerConfig(round_budget="proportional", episodes=50).retrain_steps(10_000, 25) == 10_000
+    assert DaggerConfig().retrain_steps(10_000, 25) == 10_000
+    assert DaggerConfig(round_steps=2000).retrain_steps(10_000, 25) == 2000
+    steps = []
+    real = dagger.fit_policies
+    monkeypatch.setattr(dagger, "fit_policies", lambda *a, **k: steps.append(a[7].steps) or real(*a, **k))
+    demos = [rollout("CartPole-v1", pd_expert, 4, seed=10 * (s + 1), max_steps=30) for s in (0, 1)]
+    learner = BCConfig(policy=PolicyConfig(hidden=(8,)), fit=FitConfig(steps=40, eval_every=10))
+    dagger.train(_task(demos, pd_expert, learner, [0, 1], max_steps=30),
+                 DaggerConfig(rounds=2, episodes=1, round_budget="proportional"))
+    assert steps == [40, 10, 10]  # the BC start, then 40 · 1 / 4 per round
+
+
+def test_bad_round_budget_is_refused_in_one_line_naming_the_field_the_value_and_the_fix():
+    from alice_il.experiments.runner import run_cell
+
+    cfg = RunConfig(algo="dagger", demos=2, steps=10, eval_episodes=1, heldout=0, params={"round_budget": "half"},
+                    expert="alice_il.experts.scripted:cartpole", max_steps=20)
+    with pytest.raises(ConfigError, match=r"round_budget must be one of 'full', 'proportional'; got 'half'") as e:
+        run_cell(cfg, [0], store=None, progress=False)
+    assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match="round_steps = 2000 and round_budget = 'proportional' both set .* set only one"):
+        DaggerConfig(round_steps=2000, round_budget="proportional").check()

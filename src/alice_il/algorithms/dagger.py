@@ -72,6 +72,7 @@ class ExponentialBeta:
 
 BETAS = ("constant", "linear", "exponential")
 DAGGER_SELECT = ("last", "mismatch")
+ROUND_BUDGETS = ("full", "proportional")
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,12 @@ class DaggerConfig:
     warm_start: bool = True
     """Retrain from the previous round's policy (True) or from scratch (False)."""
     round_steps: int | None = None
-    """Gradient steps per retrain (None: the BC budget ``bc.fit.steps``)."""
+    """Gradient steps per retrain (None: set by ``round_budget``)."""
+    round_budget: str = "full"
+    """Retrain budget when ``round_steps`` is None: full (``bc.fit.steps`` every round) |
+    proportional (``bc.fit.steps`` × the round's new trajectories / the demonstration trajectories,
+    ⌈steps · episodes / demos⌉, at most ``bc.fit.steps``: 4000 per round at 10 episodes and 25
+    demonstrations, half of the default's gradient steps in all)."""
     select: str = "last"
     """Which iterate is returned: last (π̂ᴺ, Ross et al.'s practice) | mismatch (the iterate whose own
     actions disagreed least with the expert's labels on the states of its round's roll-outs — for
@@ -111,7 +117,7 @@ class DaggerConfig:
         raise ValueError(f"unknown beta schedule {self.beta!r}; choose one of {BETAS}")
 
     def check(self) -> None:
-        from alice_il.types import check_choice, check_range
+        from alice_il.types import ConfigError, check_choice, check_range
 
         self.schedule()
         check_choice("select", self.select, DAGGER_SELECT)
@@ -119,8 +125,21 @@ class DaggerConfig:
         check_range("beta_decay", self.beta_decay, 0, 1)
         check_range("rounds", self.rounds, 0, 1000, integer=True)
         check_range("episodes", self.episodes, 1, 100_000, integer=True)
+        check_choice("round_budget", self.round_budget, ROUND_BUDGETS)
         if self.round_steps is not None:
             check_range("round_steps", self.round_steps, 1, 100_000_000, integer=True)
+            if self.round_budget != "full":
+                raise ConfigError(f"round_steps = {self.round_steps} and round_budget = {self.round_budget!r} both set "
+                                  "the retrain budget; set only one of them")
+
+    def retrain_steps(self, bc_steps: int, demos: int) -> int:
+        """Gradient steps per retrain for a BC budget of ``bc_steps`` and ``demos`` demonstration
+        trajectories per member."""
+        if self.round_steps is not None:
+            return self.round_steps
+        if self.round_budget == "proportional":
+            return max(1, min(bc_steps, math.ceil(bc_steps * self.episodes / max(demos, 1))))
+        return bc_steps
 
 
 @dataclass
@@ -213,6 +232,16 @@ def _pool(data: Sequence[_Data]) -> tuple[np.ndarray, np.ndarray, list[np.ndarra
     return X, Y, tr, va
 
 
+def _demo_count(task: TrainInputs, cfg: DaggerConfig) -> int:
+    """The members' number of demonstration trajectories (one number: the seeds share one fit,
+    and a seed's rows must not depend on which seeds it is batched with)."""
+    counts = {len(mem.demos) for mem in task.members}
+    if len(counts) > 1 and cfg.round_budget == "proportional" and cfg.round_steps is None:
+        raise ValueError(f"dagger round_budget = 'proportional' needs the same number of demonstrations per seed; "
+                         f"got {sorted(counts)}; give every seed as many, or set round_steps")
+    return max(counts, default=0)
+
+
 def _round_row(r: int, seed: int, data: _Data, mix: MixturePolicy, trajs: list[Trajectory],
                space: Space) -> dict[str, Any]:
     """The history row of one member's round-``r`` roll-outs."""
@@ -227,7 +256,7 @@ def _rounds(task: TrainInputs, cfg: DaggerConfig, data: list[_Data], start: list
     """Rounds 1 … N from the BC start: every iterate (one policy per member) and the history."""
     pcfg, space, val_fraction = task.bc.policy.resolved(task.space), task.space, task.bc.val_fraction
     beta = cfg.schedule()
-    refit_cfg = replace(task.bc.fit, steps=cfg.round_steps if cfg.round_steps is not None else task.bc.fit.steps)
+    refit_cfg = replace(task.bc.fit, steps=cfg.retrain_steps(task.bc.fit.steps, _demo_count(task, cfg)))
     history: list[dict[str, Any]] = []
     bar = tqdm(total=cfg.rounds, desc="dagger", disable=None if task.progress else True, leave=False)
 
