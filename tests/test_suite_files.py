@@ -31,6 +31,7 @@ PINNED = {
     "bc-checkpoint-mujoco": (30, "264369dd7799f680"),
     "cartpole-candidates": (6, "45c1d63048d79521"),
     "cartpole-goldilocks-h": (2, "8218556a300b6ff6"),
+    "dagger-budget": (30, "f5c661cd157b3219"),
     "dagger-reference": (18, "c4d9347ccb56f7ed"),
     "dagger-reference-confirm": (8, "9dd47996c851a2dc"),
     "easy-classic-oldbc": (2, "70d09395ff6d73f6"),
