@@ -54,6 +54,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 
 seed, npz, rounds, episodes, target = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
 t0 = time.process_time()
+torch.manual_seed(seed)  # the BC learner's initial weights
 rng = np.random.default_rng(seed)
 venv = make_vec_env("CartPole-v1", rng=rng, n_envs=1, post_wrappers=[lambda env, _: RolloutInfoWrapper(env)])
 eval_env = make_vec_env("CartPole-v1", rng=np.random.default_rng(seed + 1_000_003), n_envs=1)
