@@ -19,6 +19,9 @@ def _data_dir(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("ALICE_IL_DATA", str(d))
     monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)  # a user's Minari folder is never read or written
     monkeypatch.delenv("ALICE_IL_RESULTS", raising=False)  # the checkout's shipped rows unless a test names others
+    # no cache of fits: a test that compares two trainings (batch independence, a patched learner) must train both;
+    # tests/test_fit_cache.py turns it on
+    monkeypatch.setenv("ALICE_IL_FIT_CACHE", "0")
     yield
 
 

@@ -19,6 +19,7 @@ import torch
 from tqdm.auto import tqdm
 
 from alice_il import seeds as streams
+from alice_il.algorithms import fit_cache
 from alice_il.envs import Space
 from alice_il.policies import (
     EnsembleMLP,
@@ -103,9 +104,34 @@ def fit_policies(
     ``loss(out, labels, w)`` -> per-row loss (already multiplied by ``w`` when it uses it, e.g.
     ``alice_il.algorithms.alice.losses.cov(base(...))``); the default is the base imitation loss
     times ``w``. Training minimises the minibatch mean; validation reports sum / sum(w).
+    Under an active ``fit_cache`` (and without ``log_dir``), members fitted before are read from
+    it and only the others train, as one batch: the same numbers (batch independence).
     """
     pcfg = pcfg.resolved(space)
     _check_rows(X, train_idx, pcfg, space)
+    cache = fit_cache.active() if log_dir is None else None
+    keys = None if cache is None else cache.keys(X, Y, train_idx, val_idx, seeds, pcfg, space, fcfg, weights, init, loss)
+    if cache is None or keys is None:
+        return _fit(X, Y, train_idx, val_idx, seeds, pcfg, space, fcfg, weights, init, loss, progress, log_dir, desc)
+    sizes = [X.shape[1], *pcfg.hidden, out_dim(pcfg, space)]
+    got, todo = fit_cache.load(cache, keys, sizes)
+    if todo:
+        W = weights if weights is None or np.ndim(weights) < 2 or len(weights) == 1 else np.asarray(weights)[todo]
+        res = _fit(X, Y, [train_idx[m] for m in todo], [val_idx[m] for m in todo], [seeds[m] for m in todo], pcfg,
+                   space, fcfg, W, None if init is None else [init[m] for m in todo], loss, progress, None, desc)
+        for j, m in enumerate(todo):
+            got[m] = fit_cache.Member.of(res.policies[j], res.best_val[j], res.best_step[j],
+                                         [r for r in res.history if r["member"] == j])
+            cache.put(keys[m], got[m])
+    by_key = {k: g for k, g in zip(keys, got) if g is not None}  # a repeated key: its first member's fit
+    return FitResult(*fit_cache.assemble([by_key[k] for k in keys], pcfg, space, sizes))
+
+
+def _fit(X: np.ndarray, Y: np.ndarray, train_idx: Sequence[np.ndarray], val_idx: Sequence[np.ndarray],
+         seeds: Sequence[int], pcfg: PolicyConfig, space: Space, fcfg: FitConfig, weights: np.ndarray | None,
+         init: list[LearnerPolicy] | None, loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor] | None,
+         progress: bool, log_dir: str | Path | None, desc: str) -> FitResult:
+    """``fit_policies`` without the cache: every member trains."""
     model, mean, std = _start(X, train_idx, seeds, pcfg, space, fcfg.standardize, init)
     rows = _Rows.of(X, Y, weights, mean, std, val_idx, pcfg, space, loss)
     best = _Best.start(len(seeds), model, rows.val_losses(model) if init is not None else None)

@@ -26,15 +26,19 @@ import functools
 import hashlib
 import importlib.metadata
 import json
+import os
 import platform
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from alice_il import __version__
 from alice_il.blas import check_blas_core
 from alice_il.types import Trajectory
+
+if TYPE_CHECKING:
+    from alice_il.algorithms.fit_cache import FitCache
 
 PACKAGE = Path(__file__).resolve().parents[1]
 
@@ -269,6 +273,38 @@ def platform_info() -> dict[str, Any]:
     return {"cpu": cpu, "machine": platform.machine(), "python": platform.python_version(),
             "torch": torch.__version__, "numpy": np.__version__, "torch_threads": torch.get_num_threads(),
             "blas_core": check_blas_core(), "mujoco": _version("mujoco"), "gymnasium": _version("gymnasium")}
+
+
+#: The cache of fits (relative to the data folder), and the variable that turns it off.
+FIT_CACHE = Path("cache") / "fits"
+FIT_CACHE_VAR = "ALICE_IL_FIT_CACHE"
+
+
+def fit_cache_on() -> bool:
+    """``$ALICE_IL_FIT_CACHE``: unset or ``1`` caches fits, ``0`` trains every fit; anything else is refused."""
+    from alice_il.types import ConfigError
+
+    raw = os.environ.get(FIT_CACHE_VAR, "")
+    if raw not in ("", "0", "1"):
+        raise ConfigError(f"${FIT_CACHE_VAR} must be 1 (cache fits, the default) or 0 (train every fit), got {raw!r}; "
+                          f"unset it or set e.g. {FIT_CACHE_VAR}=0")
+    return raw != "0"
+
+
+def fit_cache() -> FitCache | None:
+    """The runner's cache of fits (``alice_il.algorithms.fit_cache``): ``<data>/cache/fits``, for this
+    code (``code_digest()``) and platform (``platform_info()``); None when ``$ALICE_IL_FIT_CACHE`` is
+    ``0`` or the data folder cannot be resolved."""
+    from alice_il.algorithms.fit_cache import FitCache
+    from alice_il.utils import data_root, stable_hash
+
+    if not fit_cache_on():
+        return None
+    try:
+        root = data_root()
+    except ValueError:  # a data folder that cannot be resolved: no cache (the commands refuse it)
+        return None
+    return FitCache(root / FIT_CACHE, stable_hash({"code": code_digest(), "platform": platform_info()}, 32))
 
 
 def _version(dist: str) -> str | None:

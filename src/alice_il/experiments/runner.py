@@ -19,11 +19,12 @@ from alice_il import __version__, seeds
 from alice_il.algorithms import api
 from alice_il.algorithms.bc import BCConfig
 from alice_il.algorithms.fit import FitConfig
+from alice_il.algorithms.fit_cache import using
 from alice_il.data import Noise, RandomPolicy, collect_demos
 from alice_il.envs import Space, make, space_of, supports_state
 from alice_il.experiments.config import CellFailed, ConfigError, RunConfig, env_kwargs_of, json_ready, to_dict
 from alice_il.experiments.logs import write_history
-from alice_il.experiments.provenance import code_digest, demos_digest, module_digest, platform_info
+from alice_il.experiments.provenance import code_digest, demos_digest, fit_cache, module_digest, platform_info
 from alice_il.experiments.store import Store, row_digest
 from alice_il.experiments.validate import check_cell
 from alice_il.experts import load_expert
@@ -373,7 +374,7 @@ def _run_seeds(cfg: RunConfig, todo: list[int], store: Store | None, suite: str 
                     for s, d in zip(todo, demo_sets))
     task = api.TrainInputs(cfg.env, kw, space, members, bc_config(cfg), sim_state, progress)
     t_train = time.perf_counter()
-    with _failing(cfg, todo, "train"):
+    with _failing(cfg, todo, "train"), using(fit_cache()):  # fits made before are read, not trained again
         result = spec(task, acfg)
         train_s = time.perf_counter() - t_train
         check_result(result, cfg, todo)

@@ -25,6 +25,7 @@ from typing import Any
 
 from alice_il.envs import Space, check_env, has_time_limit, make, space_of, state_size
 from alice_il.experiments.config import SEED_LIMIT, ConfigError, RunConfig, check_range, env_kwargs_of
+from alice_il.experiments.provenance import fit_cache_on
 from alice_il.experiments.store import Store, default_path
 from alice_il.utils import data_root, inside_data, make_dir
 
@@ -34,7 +35,9 @@ _SAFE_NAME = re.compile(r"\w[\w.+ -]*")
 
 
 def check_env_vars() -> None:
-    """``ALICE_IL_WORKERS`` / ``ALICE_IL_THREADS``, when set, are positive integers."""
+    """``ALICE_IL_WORKERS`` / ``ALICE_IL_THREADS``, when set, are positive integers;
+    ``ALICE_IL_FIT_CACHE``, when set, is 0 or 1."""
+    fit_cache_on()
     for var, hi in INT_ENV_VARS.items():
         raw = os.environ.get(var)
         if raw:

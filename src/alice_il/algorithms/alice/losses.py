@@ -21,8 +21,11 @@ ratio d_π̂/d_π* at each expert sample — see ``alice_il.density.weights``. F
 
 from __future__ import annotations
 
+import json
+from dataclasses import asdict
 from typing import Protocol
 
+import numpy as np
 import torch
 
 from alice_il.envs import Space
@@ -35,6 +38,17 @@ class Loss(Protocol):
         ...
 
 
+class Keyed:
+    """A loss with a stable ``key``: text naming what it computes, the same in every process (a
+    fit's cache key includes it, ``alice_il.algorithms.fit_cache``; a loss without one is not cached)."""
+
+    def __init__(self, fn: Loss, key: str) -> None:
+        self.fn, self.key = fn, key
+
+    def __call__(self, out: torch.Tensor, labels: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
+        return self.fn(out, labels, w)
+
+
 def base(pcfg: PolicyConfig, space: Space) -> Loss:
     """ℓ_cs: the learner's base imitation loss for its head (weights are ignored)."""
     cfg = pcfg.resolved(space)
@@ -42,7 +56,8 @@ def base(pcfg: PolicyConfig, space: Space) -> Loss:
     def loss(out: torch.Tensor, labels: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
         return imitation_loss(out, labels, cfg, space)
 
-    return loss
+    bounds = [None if b is None else np.asarray(b, dtype=np.float64).tolist() for b in (space.low, space.high)]
+    return Keyed(loss, "base" + json.dumps([asdict(cfg), list(space.obs_shape), space.discrete, space.n_actions, bounds]))
 
 
 def cov(inner: Loss) -> Loss:
@@ -56,4 +71,5 @@ def cov(inner: Loss) -> Loss:
         lv = inner(out, labels, w)
         return lv if w is None else lv * w
 
-    return loss
+    key = getattr(inner, "key", None)
+    return loss if key is None else Keyed(loss, f"cov({key})")
