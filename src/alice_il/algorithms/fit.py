@@ -120,9 +120,9 @@ def fit_policies(
         res = _fit(X, Y, [train_idx[m] for m in todo], [val_idx[m] for m in todo], [seeds[m] for m in todo], pcfg,
                    space, fcfg, W, None if init is None else [init[m] for m in todo], loss, progress, None, desc)
         for j, m in enumerate(todo):
-            got[m] = fit_cache.Member.of(res.policies[j], res.best_val[j], res.best_step[j],
-                                         [r for r in res.history if r["member"] == j])
-            cache.put(keys[m], got[m])
+            got[m] = member = fit_cache.Member.of(res.policies[j], res.best_val[j], res.best_step[j],
+                                                  [r for r in res.history if r["member"] == j])
+            cache.put(keys[m], member)
     by_key = {k: g for k, g in zip(keys, got) if g is not None}  # a repeated key: its first member's fit
     return FitResult(*fit_cache.assemble([by_key[k] for k in keys], pcfg, space, sizes))
 

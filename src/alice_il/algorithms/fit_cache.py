@@ -119,8 +119,9 @@ class FitCache:
         """Write the entry atomically; a full or read-only folder only costs the next fit its training."""
         meta = json.dumps({"format": _FORMAT, "history": member.history, "info": member.info})
         with contextlib.suppress(OSError, ConfigError), atomic_path(self.path(key)) as tmp, open(tmp, "wb") as f:
-            np.savez(f, meta=np.array(meta), mean=member.mean, std=member.std, best_val=np.float64(member.best_val),
-                     best_step=np.int64(member.best_step), **member.state)
+            arrays = {"meta": np.array(meta), "mean": member.mean, "std": member.std,
+                      "best_val": np.float64(member.best_val), "best_step": np.int64(member.best_step), **member.state}
+            np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy's stub types every keyword as its allow_pickle
 
 
 class _Hash:
