@@ -20,6 +20,7 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse
 import json
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -80,6 +81,7 @@ def main() -> None:
             counts = {k: counts[k] + n[k] for k in counts}
             cells[label] = {"cpu_off_s": round(cpu_off, 1), "cpu_on_s": round(cpu_on, 1), **n,
                             "differing_fields": _differences(off, on)}
+            print(f"{label}: {cells[label]}", file=sys.stderr, flush=True)
     res = {"preset": a.preset, "steps": a.steps, "seeds": a.seeds, "cpu_off_s": round(cpu["off"], 1),
            "cpu_on_s": round(cpu["on"], 1), "off_over_on": round(cpu["off"] / cpu["on"], 2), **counts,
            "differing_fields": sum(len(c["differing_fields"]) for c in cells.values()), "cells": cells,
