@@ -209,7 +209,7 @@ def test_an_unkeyed_loss_is_never_cached(cache: Any) -> None:
     assert cov(kw["loss"]) is not None and not hasattr(cov(kw["loss"]), "key")
 
 
-@pytest.mark.parametrize("damage", ["garbage", "truncated", "empty", "missing field", "other sizes"])
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "empty", "missing field", "other sizes", "foreign meta"])
 def test_a_damaged_entry_is_a_miss_and_is_rewritten(cache: Any, damage: str) -> None:
     kw = {**_data(), "train_idx": _data()["train_idx"][:1], "val_idx": _data()["val_idx"][:1], "seeds": [0]}
     first = fit(kw)
@@ -226,6 +226,8 @@ def test_a_damaged_entry_is_a_miss_and_is_rewritten(cache: Any, damage: str) -> 
             arrays = {k: z[k] for k in z.files if not (damage == "missing field" and k == "best_val")}
         if damage == "other sizes":
             arrays["w0"] = np.zeros((1, 3, 4), np.float32)
+        if damage == "foreign meta":
+            arrays["meta"] = np.array('{"format": "alice-il-fit/1", "history": [{"loss": 1}], "info": {}}')
         with open(entry, "wb") as f:
             np.savez(f, **arrays)
     assert trained(kw) == 1

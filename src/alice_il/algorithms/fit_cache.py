@@ -113,7 +113,8 @@ class FitCache:
         want = {f"w{i}": (1, o, n) for i, (n, o) in enumerate(zip(sizes[:-1], sizes[1:]))}
         want |= {f"b{i}": (1, o, 1) for i, o in enumerate(sizes[1:])}
         ok = meta.get("format") == _FORMAT and all(state[k].shape == s for k, s in want.items())
-        return member if ok and member.mean.shape == member.std.shape == (sizes[0],) else None
+        ok = ok and member.mean.shape == member.std.shape == (sizes[0],) and isinstance(member.info, dict)
+        return member if ok and all(isinstance(r, dict) and "step" in r for r in member.history) else None
 
     def put(self, key: str, member: Member) -> None:
         """Write the entry atomically; a full or read-only folder only costs the next fit its training."""
