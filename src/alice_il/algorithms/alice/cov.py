@@ -68,6 +68,7 @@ class _Aggregate:
 
     history: list[np.ndarray] = field(default_factory=list)
     current: np.ndarray | None = None
+    iterate: int = -1  # the iterate ``current`` belongs to
 
 
 class CovLoss:
@@ -94,14 +95,15 @@ class CovLoss:
         pool, task = self.pool, self.task
         start = fit_policies(pool.X, pool.Y, pool.train_idx, pool.val_idx, task.seeds, self.pcfg, task.space,
                              self.cfg.bc.fit, progress=task.progress, desc="alice-cov: bc start")
-        return [task.seeds[ev.member] for ev in self.evidence], [start.policies[ev.member] for ev in self.evidence]
+        self.starts = [start.policies[ev.member] for ev in self.evidence]
+        return [task.seeds[ev.member] for ev in self.evidence], list(self.starts)
 
     def visit(self, i: int, run: Run, policy: LearnerPolicy, trajs: list[Trajectory]) -> dict[str, Any]:
         """The iterate's ratio weights on every expert row of the run, its held-out losses and, at
         the BC start, the coverage of its roll-out states by the seed's demonstrations."""
         cfg, pool, ev = self.cfg, self.pool, self.evidence[run.index]
-        if run.index == 0:
-            self.W.current = np.zeros((len(self.evidence), len(pool.X)))
+        if self.W.iterate != i:  # the iterate's first visited run
+            self.W.iterate, self.W.current = i, np.zeros((len(self.evidence), len(pool.X)))
             if i < cfg.iterations:
                 self.W.history.append(self.W.current)
         W_i = self.W.current
@@ -117,18 +119,57 @@ class CovLoss:
             ev.coverage = coverage(lx, self.ex_x[pool.train_idx[ev.member]], self.ex_x[ev.val])
         return _history_fields(ev, st, len(lx), cfg.alpha_grid is not None)
 
+    def retire(self, i: int) -> list[int]:
+        """After the BC start's visits: the runs of every seed the coverage gate closes (the seed
+        returns its BC start, ``cov_result.results``) whose refits would be fitted. A run whose
+        refits are its BC start again (``is_start``: α = 0 from scratch) continues: it costs
+        roll-outs only, and they keep the seed's per-iterate record."""
+        if i != 0 or not self.W.history:
+            return []
+        closed = {ev.member for ev in self.evidence if ev.coverage < self.cfg.min_coverage}  # NaN: never
+        out = [r for r, ev in enumerate(self.evidence) if ev.member in closed and not self.is_start(r, self.W.history[0])]
+        for r in out:
+            self.evidence[r].retired = True
+        return out
+
+    def is_start(self, r: int, W: np.ndarray) -> bool:
+        """Whether run ``r``'s refit with the aggregated weights ``W`` is its BC start bit for bit: a
+        fit from scratch (no warm start) of the BC settings, the same rows, seed and initialisation,
+        every weight of the seed's rows exactly 1 (the cov loss times 1 is the base loss)."""
+        return not self.cfg.warm_start and self.refit_cfg == self.cfg.bc.fit \
+            and bool(np.all(W[r, self.evidence[r].rows] == 1.0))
+
     def refit(self, i: int, policies: list[LearnerPolicy], history: list[dict[str, Any]]) -> list[LearnerPolicy]:
+        """Iterate i + 1 of the runs not retired, fitted in one batch, except where it is the BC start
+        (``is_start``: reused); a retired run keeps its last iterate."""
         # the aggregate of all iterations' weighted losses: Σⱼ mean_rows(wⱼ ℓ) / (i+1) = mean_rows(W ℓ)
         pool, ev = self.pool, self.evidence
         W = np.mean(self.W.history, axis=0)
-        return fit_policies(pool.X, pool.Y, [pool.train_idx[e.member] for e in ev], [pool.val_idx[e.member] for e in ev],
-                            [self.task.seeds[e.member] for e in ev], self.pcfg, self.task.space, self.refit_cfg,
-                            weights=W, init=policies if self.cfg.warm_start else None, loss=self.loss,
-                            progress=self.task.progress, desc=f"alice-cov: refit {i + 1}").policies
+        out = list(policies)
+        todo = []
+        for r, e in enumerate(ev):
+            if e.retired:
+                continue
+            if self.is_start(r, W):
+                out[r] = self.starts[r]
+            else:
+                todo.append(r)
+        if todo:
+            fit = fit_policies(pool.X, pool.Y, [pool.train_idx[ev[r].member] for r in todo],
+                               [pool.val_idx[ev[r].member] for r in todo], [self.task.seeds[ev[r].member] for r in todo],
+                               self.pcfg, self.task.space, self.refit_cfg, weights=W[todo],
+                               init=[policies[r] for r in todo] if self.cfg.warm_start else None, loss=self.loss,
+                               progress=self.task.progress, desc=f"alice-cov: refit {i + 1}")
+            for r, p in zip(todo, fit.policies):
+                out[r] = p
+        return out
 
     def result(self, runs: list[Run], iterates: list[list[LearnerPolicy]], history: list[dict[str, Any]]) -> TrainResult:
         pool, W_hist = self.pool, self.W.history
         W_last = np.mean(W_hist, axis=0) if W_hist else np.ones((len(runs), len(pool.X)))
+        for r, ev in enumerate(self.evidence):  # a retired run: the weights of the iterates it aggregated
+            if ev.retired:
+                W_last[r] = np.mean(W_hist[:len(ev.stats)], axis=0)[r]
         aggs = [weight_stats(W_last[r, pool.train_idx[ev.member]]) for r, ev in enumerate(self.evidence)]
         policies, infos, also, picks = results(self.evidence, runs, iterates, aggs, self.cfg)
         if self.cfg.refit_all:

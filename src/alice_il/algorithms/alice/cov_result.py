@@ -48,6 +48,7 @@ class Evidence:
     val_c: list[float] = field(default_factory=list)  # with alpha_grid: the criterion (weights r̂**alpha_eval)
     stats: list[WeightStats] = field(default_factory=list)
     coverage: float = math.nan  # of the BC start's roll-out states by the seed's demonstrations
+    retired: bool = False  # decided after the BC start (the coverage gate): no further iterates
 
 
 #: selection setting -> (the run's per-iterate scores, the rule that picks from them)

@@ -67,6 +67,9 @@ class FailIterative:
             row |= self.aggregate(i, s, trajs)
         return row
 
+    def retire(self, i: int) -> list[int]:
+        return []  # every seed's ensemble member is refitted each iterate
+
     def refit(self, i: int, policies: list[LearnerPolicy], history: list[dict[str, Any]]) -> list[LearnerPolicy]:
         rows, states = self.train_rows()
         loss, div = refit(self.model, rows, states, [s.sim for s in self.seeds], [s.rng for s in self.seeds],

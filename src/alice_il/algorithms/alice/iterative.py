@@ -4,13 +4,15 @@
     for i = 0, 1, …, N:
         roll out iterate i of every run in the simulator (no expert: labels are never looked at)
         the loss scores iterate i and, before the last, aggregates what its refit trains on
+        the loss retires the runs it has decided (they are not rolled out, scored or refitted again)
         if i == N: stop
-        iterate i+1 ← the loss's refit
+        iterate i+1 ← the loss's refit (a retired run keeps its last iterate)
     the loss selects an iterate per seed and returns the rows
 
 A *run* is one member of the batched fits: a seed or, with ALICE-Cov's α grid, a seed and one
-candidate α. The schedule rolls out, counts and logs; the loss (``IterativeLoss``) supplies the
-rest, so a new loss gets the schedule by implementing its five methods. The roll-out, score,
+candidate α. Runs are independent (a seed's fits do not depend on the other members of a batch),
+so retiring one changes no other. The schedule rolls out, counts and logs; the loss
+(``IterativeLoss``) supplies the rest, so a new loss gets the schedule by implementing its six methods. The roll-out, score,
 refit loop itself is ``alice_il.algorithms.iterates.run_iterates`` (DAgger's too).
 """
 
@@ -39,6 +41,7 @@ class Run:
     index: int
     returns: list[float] = field(default_factory=list)
     env_steps: int = 0
+    retired: bool = False  # decided by the loss: no further roll-outs, scores or refits
 
 
 class IterativeLoss(Protocol):
@@ -59,8 +62,13 @@ class IterativeLoss(Protocol):
         aggregate them; returns the run's history fields of the iterate."""
         ...
 
+    def retire(self, i: int) -> list[int]:
+        """After iterate ``i``'s visits: the runs now decided (none: every run continues). A retired
+        run is not rolled out or scored again, and ``refit`` returns its last iterate unchanged."""
+        ...
+
     def refit(self, i: int, policies: list[LearnerPolicy], history: list[dict[str, Any]]) -> list[LearnerPolicy]:
-        """Iterate ``i`` + 1 of every run (``history``: the rows so far, the last one per run is iterate i's)."""
+        """Iterate ``i`` + 1 of every run (``history``: the rows so far, the last one per visited run is iterate i's)."""
         ...
 
     def result(self, runs: list[Run], iterates: list[list[LearnerPolicy]], history: list[dict[str, Any]]) -> TrainResult:
@@ -78,12 +86,16 @@ def iterative(task: TrainInputs, loss: IterativeLoss, label: str) -> TrainResult
 
     def visit(i: int, policies: list[LearnerPolicy]) -> None:
         for run, policy in zip(runs, policies):
+            if run.retired:
+                continue
             trajs = rollout(task.env_id, policy, loss.episodes, seed=streams.reset_seed(run.seed, loss.rollout_stream, i),
                             env_kwargs=task.env_kwargs, record_states=loss.record_states)
             run.returns.append(float(np.mean([tr.ret for tr in trajs])))
             run.env_steps += sum(len(tr) for tr in trajs)
             row = {"iteration": i, "seed": run.seed, "charts/rollout_return": run.returns[-1]}
             history.append(row | loss.visit(i, run, policy, trajs) | {"time_s": time.perf_counter() - t0})
+        for r in loss.retire(i):
+            runs[r].retired = True
         bar.update(1)
 
     iterates = run_iterates(start, loss.iterations, visit, lambda i, policies: loss.refit(i, policies, history))
