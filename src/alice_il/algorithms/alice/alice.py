@@ -4,14 +4,15 @@ coverage gate, with zero expert queries and the same configuration for every tas
 * **Candidates.** ALICE-Cov iterative (the paper's Algorithm 1) with α chosen per seed by
   validation from {0, 0.5, 1} (the paper's prescription: α = 0, BC's weights, is the fallback),
   refits from scratch (``warm_start = False``: with uniform weights every iterate is the BC start,
-  so α = 0 is BC); and ALICE-Cov forward (one policy per time step, α = 1, its library defaults
+  so α = 0 is BC, and its refits reuse the BC start instead of fitting it again); and ALICE-Cov forward (one policy per time step, α = 1, its library defaults
   or ``forward_options``). Both are fitted on the 80% of the trajectories not held out.
 * **Criterion.** Each seed's α choice and its forward policy are scored from their own roll-outs
   (``_Scorer``); the forward policy wins a seed when its roll-outs' (state, t / T) rows are more
   often inside the demonstrations' support (``coverage_t``).
 * **Coverage gate** (``min_coverage = 0.5``): when the demonstrations do not cover the BC start's
   own states — the Hard regime, where reweighting cannot help and the held-out criterion is
-  blind — the seed returns the BC start and trains no forward candidate.
+  blind — the seed returns the BC start and, from the BC start's roll-outs on, trains nothing
+  else: no refit of its α candidates (``CovLoss.retire``) and no forward candidate.
 * **Refit on everything** (``refit_all = True``): the chosen candidate is fitted again on all the
   seed's demonstrations (α = 0 or the gate: exactly the library's BC).
 

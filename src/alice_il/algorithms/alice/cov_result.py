@@ -5,7 +5,8 @@ demonstration.
 **Coverage gate** (``min_coverage``): when less than this fraction of the BC start's roll-out
 states lie within the demonstrations' support (``alice_il.density.support.coverage``), the seed
 returns the BC start — the Hard regime, where reweighting the expert's samples cannot supply
-what they never cover.
+what they never cover. Its runs that would be refitted retire after the BC start (``cov.py``), so
+they enter the row at iterate 0.
 
 **Refit on everything** (``refit_all``, with ``warm_start = False``): the held-out trajectories
 serve the choice of (α, iterate) only; the returned policy is then fitted again on all of the
