@@ -255,3 +255,45 @@ def test_a_suite_split_into_jobs_of_k_seeds_stores_the_rows_of_one_job(tmp_path:
     for k in (1, 2):
         assert {key: runner.same_results(r, rows[None][key]) for key, r in rows[k].items()} == dict.fromkeys(rows[k], [])
     assert sorted(g for h, g in groups if h == (8,)) == [[0], [0, 1], [0, 1, 2], [1], [2], [2]]
+
+
+def test_an_algorithm_that_trains_member_by_member_is_registered_unbatched() -> None:
+    """``Spec.batched`` is False exactly for the built-ins whose module calls ``member_by_member``
+    (bench gives their seeds one job each)."""
+    import inspect
+    import sys
+
+    calls = {n: "member_by_member(" in inspect.getsource(sys.modules[s.train.__module__]) for n, s in api.REGISTRY.items()}
+    assert {n: not s.batched for n, s in api.REGISTRY.items()} == calls
+    assert {"gail", "airl", "sqil", "iq-learn", "reset-irl"} <= {n for n, c in calls.items() if c}
+
+
+def test_bench_splits_an_unbatched_cell_into_one_job_per_seed(tmp_path: Any, monkeypatch: Any) -> None:
+    """A GAIL cell of 2 seeds runs as 2 jobs by default and as 1 with ``--seeds-per-job 2`` (a BC
+    cell stays one job), and the rows are the same either way."""
+    from alice_il.experiments.bench import run_suite
+    from alice_il.experiments.store import Store
+
+    gail = ", ".join(f"{k} = {v}" for k, v in SMOKE["gail"].items())
+    suite = tmp_path / "unbatched.toml"
+    suite.write_text('description = "unbatched"\nseeds = 2\n[defaults]\ndemos = 2\nsteps = 30\neval_episodes = 1\n'
+                     'heldout = 1\n[[grid]]\nenv = "CartPole-v1"\nalgo = "bc"\n'
+                     f'[[grid]]\nenv = "CartPole-v1"\nalgo = "gail"\nparams = {{ {gail} }}\n')
+    groups: list[tuple[str, list[int]]] = []
+    real = runner.run_cell
+
+    def spy(cfg: RunConfig, seeds: list[int], **kw: Any) -> Any:
+        groups.append((cfg.algo, list(seeds)))
+        return real(cfg, seeds, **kw)
+
+    monkeypatch.setattr(runner, "run_cell", spy)
+    rows = {}
+    monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
+    for k in (None, 2):
+        store = Store(tmp_path / f"store-{k}.sqlite")
+        run_suite(str(suite), out=tmp_path / f"out-{k}", progress=False, workers=1, store=store, seeds_per_job=k)
+        rows[k] = {(r["algo"], r["seed"]): r for r in store.rows("unbatched")}
+        store.close()
+    assert groups == [("bc", [0, 1]), ("gail", [0]), ("gail", [1]), ("bc", [0, 1]), ("gail", [0, 1])]
+    assert len(rows[None]) == 4 and rows[None].keys() == rows[2].keys()
+    assert {key: runner.same_results(r, rows[2][key]) for key, r in rows[None].items()} == dict.fromkeys(rows[None], [])

@@ -123,10 +123,13 @@ def test_algos_lists_every_algorithm_with_its_needs_and_params(name: str, capsys
     default = spec.parse({}, BCConfig(val_fraction=spec.val_fraction))
     needs = ", ".join(sorted(spec.needs_of(default))) or "nothing"
     note = " at the defaults; some params change it" if spec.needs_for is not None else ""
+    from alice_il.algorithms.listing import SEQUENTIAL
+
     assert f"{name}  (needs: {needs}{note})\n" in listing
     entry = listing[listing.index(f"{name}  (needs:"):].split("\n\n")[0]
     for cls in (spec.variants or {"": spec.config}).values():
         assert all(f"      {f.name} = " in entry for f in dataclasses.fields(cls) if f.name != "bc")
+    assert (SEQUENTIAL in entry) == (not spec.batched)
 
 
 def test_the_shipped_example_reaches_the_expert_on_cartpole(tmp_path: Path) -> None:

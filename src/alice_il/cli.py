@@ -211,7 +211,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="train each seed on its own instead of one batched model per cell (slower; for checking)")
     b.add_argument("--seeds-per-job", type=int, default=None, metavar="K",
                    help="split each cell's seeds into jobs of K seeds (trained as one batched model each; default: "
-                        "one job per cell), e.g. 1 to spread a cell over a cluster; rows are the same either way")
+                        "one job per cell, one per seed for an algorithm that trains its seeds one after another, "
+                        "as `alice-il algos` says), e.g. 1 to spread a cell over a cluster; rows are the same "
+                        "either way")
     b.add_argument("--report-only", action="store_true",
                    help="write the report from the rows already stored; run nothing (lists the missing cells)")
     b.add_argument("--reuse-stale", action="store_true",

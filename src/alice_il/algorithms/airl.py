@@ -251,8 +251,9 @@ def _train_member(task: TrainInputs, member: Member, cfg: AirlConfig) -> tuple[T
     return Trained(GailPolicy(model.policy, pcfg, task.space, mean, std), info), rows
 
 
-@algorithm("airl", config=AirlConfig, needs={"demos"}, smoke_params={"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2,
-                                 "disc_steps": 2, "disc_batch": 32})
+@algorithm("airl", config=AirlConfig, needs={"demos"}, batched=False,
+           smoke_params={"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2,
+                         "disc_steps": 2, "disc_batch": 32})
 def train(task: TrainInputs, cfg: AirlConfig) -> TrainResult:
     """AIRL: adversarial inverse RL, f(s, a, s') = g + γ h(s') − h(s), PPO on log D − log(1 − D) (no expert queries)."""
     cfg.check()

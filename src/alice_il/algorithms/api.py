@@ -26,6 +26,9 @@ An algorithm is one file: a config dataclass and one train function, registered 
   expert queries; counted). Every algorithm may roll out in the env (``alice_il.data.rollout``).
   A spec can refine its needs from the config (``needs_for``), e.g. ALICE-Cov needs a simulator
   state only with ``ratio_on = "state"``.
+* ``batched=False`` declares that the members train one after another (``member_by_member``),
+  not as one batch: ``bench`` then runs each seed of such a cell as its own job by default, so a
+  cell's seeds train in parallel (``--seeds-per-job`` overrides it).
 
 The registry (``REGISTRY``, in registration order) is the one list of algorithms: the CLI's
 choices, the report's order, the runner's checks, ``alice-il algos``, the docs' generated tables
@@ -195,7 +198,8 @@ Train = Callable[[TrainInputs, Any], TrainResult]
 
 def member_by_member(task: TrainInputs, train_member: Callable[[Member], tuple[Trained, list[dict[str, Any]]]]) -> TrainResult:
     """Train the members one after another (an algorithm whose seeds cannot share a batch; each
-    member seeded from its own streams, so its row does not depend on the others)."""
+    member seeded from its own streams, so its row does not depend on the others). An algorithm
+    that calls it registers with ``batched=False``, so ``bench`` runs its seeds as parallel jobs."""
     out, history = [], []
     for member in task.members:
         trained, rows = train_member(member)
@@ -242,6 +246,9 @@ class Spec:
     compared with, paired on seeds, and gap closed's 0: BC), ``reference`` (gap closed's 1:
     DAgger, unless a configuration is marked ``reference = true``), ``ceiling`` / ``floor`` (the
     normalisation anchors, score 1 and 0: the expert and random; not contenders), or "" (a contender)."""
+    batched: bool = True
+    """Whether the members train as one batch (False: one after another, ``member_by_member``;
+    ``bench`` then makes one job per seed of its cells unless ``--seeds-per-job`` says otherwise)."""
 
     def __call__(self, task: TrainInputs, cfg: Any) -> TrainResult:
         """Train on ``task`` with ``cfg`` (its ``bc`` field, if any, set to ``task.bc``, as ``parse``
@@ -311,12 +318,13 @@ def algorithm(name: str, *, config: type, needs: Sequence[str] | set[str] = ("de
               needs_for: Callable[[Any], frozenset[str]] | None = None, variants: dict[str, type] | None = None,
               no_state_hint: str = "", val_fraction: float = 0.0, smoke_params: dict[str, Any] | None = None,
               min_demos: int = 1, report_sections: Sequence[Callable[[Any], list[str]]] = (), role: str = "",
-              register: bool = True) -> Callable[[Train], Spec]:
+              batched: bool = True, register: bool = True) -> Callable[[Train], Spec]:
     """Register ``train`` under ``name`` with its config class and needs (see the module docstring).
 
     ``smoke_params`` (required of a built-in) are cheap params the contract tests run it with,
     ``min_demos`` the fewest demonstrations a run needs, ``report_sections`` the algorithm's own
-    report sections (``Spec.report_sections``), ``role`` its part in a report (``Spec.role``). ``register=False`` builds the spec without adding
+    report sections (``Spec.report_sections``), ``role`` its part in a report (``Spec.role``),
+    ``batched=False`` that its members train one after another (``Spec.batched``). ``register=False`` builds the spec without adding
     it to ``REGISTRY`` (plug-ins loaded by import path need not register)."""
     bad = set(needs) - NEEDS
     if bad:
@@ -329,7 +337,7 @@ def algorithm(name: str, *, config: type, needs: Sequence[str] | set[str] = ("de
     def deco(train: Train) -> Spec:
         spec = Spec(name, config, frozenset(needs), train, inspect.getdoc(train) or "", needs_for,
                     f"{train.__module__}:{train.__qualname__}", variants, no_state_hint, val_fraction,
-                    smoke_params, min_demos, tuple(report_sections), role)
+                    smoke_params, min_demos, tuple(report_sections), role, batched)
         if register and _is_ours(train):
             if name in REGISTRY and REGISTRY[name].source != spec.source:
                 raise ValueError(f"algorithm {name!r} is registered twice ({REGISTRY[name].source}, {spec.source})")

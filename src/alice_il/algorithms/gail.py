@@ -259,8 +259,9 @@ def _train_member(task: TrainInputs, member: Member, cfg: GailConfig) -> tuple[T
     return Trained(GailPolicy(model.policy, pcfg, task.space, mean, std), info), rows
 
 
-@algorithm("gail", config=GailConfig, needs={"demos"}, smoke_params={"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2,
-                                 "disc_steps": 2, "disc_batch": 32})
+@algorithm("gail", config=GailConfig, needs={"demos"}, batched=False,
+           smoke_params={"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2,
+                         "disc_steps": 2, "disc_batch": 32})
 def train(task: TrainInputs, cfg: GailConfig) -> TrainResult:
     """GAIL: adversarial imitation with PPO on the discriminator's reward (no expert queries)."""
     cfg.check()

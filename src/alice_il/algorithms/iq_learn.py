@@ -304,7 +304,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: IQLearnConfig) -> tupl
     return Trained(_as_policy(net, pcfg, task.space, mean, std), info), rows
 
 
-@algorithm("iq-learn", config=IQLearnConfig, needs={"demos"},
+@algorithm("iq-learn", config=IQLearnConfig, needs={"demos"}, batched=False,
            smoke_params={"updates": 40, "batch_size": 32, "online_steps": 60})
 def train(task: TrainInputs, cfg: IQLearnConfig) -> TrainResult:
     """IQ-Learn: inverse soft-Q learning from the demonstrations, offline or online (no expert queries)."""

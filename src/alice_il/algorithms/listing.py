@@ -41,11 +41,18 @@ def _default_needs(spec: Spec) -> tuple[frozenset[str], str]:
         return spec.needs, ""
 
 
+#: What ``describe`` says of an algorithm whose members train one after another (``Spec.batched`` False).
+SEQUENTIAL = "trains its seeds one after another: bench runs each seed as its own job"
+
+
 def describe(spec: Spec) -> str:
-    """A spec as text: name, needs, docstring and every param with its default and doc."""
+    """A spec as text: name, needs, docstring, whether its seeds train one after another and every
+    param with its default and doc."""
     needs, note = _default_needs(spec)
     lines = [f"{spec.name}  (needs: {', '.join(sorted(needs)) or 'nothing'}{note})",
              f"    {spec.doc.splitlines()[0] if spec.doc else ''}"]
+    if not spec.batched:
+        lines.append(f"    {SEQUENTIAL}")
     for variant, cls in (spec.variants or {"": spec.config}).items():
         docs = field_docs(cls)
         if variant:

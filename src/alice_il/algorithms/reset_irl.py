@@ -137,7 +137,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: ResetIrlConfig) -> tup
     return Trained(gail.GailPolicy(model.policy, pcfg, task.space, mean, std), info), rows
 
 
-@algorithm("reset-irl", config=ResetIrlConfig, needs={"demos", "sim_state"},
+@algorithm("reset-irl", config=ResetIrlConfig, needs={"demos", "sim_state"}, batched=False,
            no_state_hint="use gail, which starts every episode from the env's own reset",
            smoke_params={"timesteps": 256, "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 2,
                          "disc_steps": 2, "disc_batch": 32})

@@ -245,7 +245,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: SqilConfig) -> tuple[T
     return Trained(GailPolicy(model.policy, pcfg, task.space, mean, std), info), rows
 
 
-@algorithm("sqil", config=SqilConfig, needs={"demos"},
+@algorithm("sqil", config=SqilConfig, needs={"demos"}, batched=False,
            smoke_params={"timesteps": 200, "learning_starts": 100, "batch_size": 32, "buffer_size": 1_000})
 def train(task: TrainInputs, cfg: SqilConfig) -> TrainResult:
     """SQIL: soft Q-learning with reward 1 on demonstrations, 0 on the agent's transitions (no expert queries)."""

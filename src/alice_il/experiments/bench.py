@@ -58,8 +58,9 @@ def run_suite(
     writes the store, committing each job's seeds in one transaction as it finishes, so an
     interrupted suite resumes where it stopped. Rows do not depend on the backend, ``workers`` or
     the batching. ``seeds_per_job`` K splits each cell's missing seeds into jobs of at most K
-    (default: one job per cell), so a cluster's wall time is not bounded by its longest cell; a
-    seed's row is the same however its cell's seeds are split. A job being computed by another live ``bench`` process (a claim in the store)
+    (default: one job per cell, and one job per seed for an algorithm whose members train one
+    after another, ``Spec.batched`` False), so a cluster's wall time is not bounded by its longest
+    cell; a seed's row is the same however its cell's seeds are split. A job being computed by another live ``bench`` process (a claim in the store)
     is not computed again: this run waits for its rows.
     ``report_only`` writes the report from the rows already stored and runs nothing; the report
     then lists the cells still missing.
@@ -131,7 +132,7 @@ def run_suite(
                    "nothing to re-run", file=sys.stderr)
     jobs = [Job(pc.cfg, tuple(group), _cached_refs(store, pc.cfg), log_root)
             for pc in plan if computed is None or id(pc.cfg) in computed
-            for group in _groups(pc.missing(failed_before), per_job)]
+            for group in _groups(pc.missing(failed_before), _job_size(pc.cfg, per_job))]
     if computed is not None:
         n_rows = sum(len(j.seeds) for j in jobs)
         tqdm.write(f"suite {suite.name}: computing {n_rows} rows in {len(computed)} cells ({', '.join(dict.fromkeys(only_algos or []))}); "
@@ -294,6 +295,17 @@ def _per_job(seeds_per_job: int | None, batch_seeds: bool) -> int | None:
         raise ConfigError("--seeds-per-job splits a cell's seeds into batched jobs and --no-batch-seeds runs each "
                           "seed alone: give one of them")
     return seeds_per_job
+
+
+def _job_size(cell: RunConfig, per_job: int | None) -> int | None:
+    """Seeds per job of ``cell``: ``per_job`` (the flags') if set, else one for an algorithm whose
+    members train one after another (``Spec.batched`` False: its seeds then run in parallel jobs)
+    and None (the cell's all, one batched model) for any other."""
+    from alice_il.algorithms import api
+
+    if per_job is not None:
+        return per_job
+    return None if api.resolve(cell.algo).batched else 1
 
 
 def _groups(seeds: list[int], per_job: int | None) -> list[list[int]]:
