@@ -22,7 +22,9 @@ row does not depend on the others.
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -104,8 +106,8 @@ class _Standardize(gym.ObservationWrapper):
         self.mean, self.std = mean, std
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, mean.shape, dtype=np.float32)
 
-    def observation(self, observation: np.ndarray) -> np.ndarray:
-        return ((np.asarray(observation, dtype=np.float32) - self.mean) / self.std).astype(np.float32)
+    def observation(self, observation: np.ndarray) -> np.ndarray:  # float32 throughout: no extra copy
+        return ((np.asarray(observation, dtype=np.float32) - self.mean) / self.std).astype(np.float32, copy=False)
 
 
 class _NoReward(gym.RewardWrapper):
@@ -113,6 +115,46 @@ class _NoReward(gym.RewardWrapper):
 
     def reward(self, reward: Any) -> float:
         return 0.0
+
+
+class RolloutVecEnv(DummyVecEnv):
+    """SB3's ``DummyVecEnv`` without its per-step deep copies, for the view envs (one Box
+    observation): the observation buffer is returned as one array copy and the infos list
+    shallowly (every env returns fresh info dicts, read before the next step). The same steps,
+    observations and infos as SB3's."""
+
+    def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
+        super().__init__(env_fns)
+        assert self.keys == [None], "RolloutVecEnv takes one Box observation"
+
+    def step_wait(self) -> Any:
+        for i, env in enumerate(self.envs):
+            obs, self.buf_rews[i], terminated, truncated, info = env.step(self.actions[i])
+            self.buf_dones[i] = terminated or truncated
+            info["TimeLimit.truncated"] = truncated and not terminated
+            if self.buf_dones[i]:
+                info["terminal_observation"] = obs
+                obs, self.reset_infos[i] = env.reset()
+            self.buf_infos[i] = info
+            self.buf_obs[None][i] = obs
+        return self.buf_obs[None].copy(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
+
+    def _obs_from_buf(self) -> Any:
+        return self.buf_obs[None].copy()
+
+
+@contextlib.contextmanager
+def no_distribution_checks() -> Iterator[None]:
+    """Torch's argument checks of distributions off (SB3's policy builds a ``Categorical`` or a
+    ``Normal`` per forward pass and checks its parameters and samples: checks only, no value
+    changes), restored on exit."""
+    dist = torch.distributions.Distribution
+    before = dist._validate_args
+    dist.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        dist.set_default_validate_args(before)
 
 
 class Discriminator(torch.nn.Module):
@@ -240,7 +282,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: GailConfig) -> tuple[T
     with torch.random.fork_rng():
         torch.manual_seed(streams.torch_seed(member.seed, "gail", 1))
         disc = Discriminator(x.shape[1], tuple(cfg.disc_hidden), task.space)
-    venv = DummyVecEnv([lambda: _view_env(task, pcfg, mean, std) for _ in range(cfg.n_envs)])
+    venv = RolloutVecEnv([lambda: _view_env(task, pcfg, mean, std) for _ in range(cfg.n_envs)])
     hidden = list(pcfg.hidden)
     model = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
                 n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
@@ -249,7 +291,8 @@ def _train_member(task: TrainInputs, member: Member, cfg: GailConfig) -> tuple[T
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a /tmp/SB3-* folder per learn()
     rows: list[dict[str, Any]] = []
     cb = _GailCallback(disc, expert, cfg, streams.rng(member.seed, "gail", 2), member.seed, rows)
-    model.learn(total_timesteps=cfg.timesteps, callback=cb)
+    with no_distribution_checks():
+        model.learn(total_timesteps=cfg.timesteps, callback=cb)
     venv.close()
     wall = time.perf_counter() - t0
     info = {"env_steps": int(model.num_timesteps), "gail_wall_s": wall, "gail_iterations": cb.iteration,
