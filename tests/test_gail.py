@@ -54,6 +54,56 @@ def test_view_env_drops_hidden_indices_appends_history_and_zeroes_the_reward() -
         assert obs[3:].tolist() == [float(a == 0), float(a == 1)]
 
 
+def _same_step(a: tuple[Any, ...], b: tuple[Any, ...]) -> bool:
+    """Two VecEnv step returns are equal: observations, rewards, dones, and every info entry but
+    the wall time of Monitor's episode record."""
+    def untimed(info: dict[str, Any]) -> dict[str, Any]:
+        return {k: ({**v, "t": None} if k == "episode" else v.tolist() if isinstance(v, np.ndarray) else v)
+                for k, v in info.items()}
+
+    return (all(np.array_equal(x, y) for x, y in zip(a[:3], b[:3]))
+            and [untimed(i) for i in a[3]] == [untimed(i) for i in b[3]])
+
+
+@pytest.mark.parametrize("env_id, hide, history", [("CartPole-v1", (1,), 1), ("Pendulum-v1", (), 0)])
+def test_rollout_vec_env_steps_as_sb3s_dummy_vec_env(env_id: str, hide: tuple[int, ...], history: int) -> None:
+    """GAIL's vectorised env (no per-step deep copies) returns what SB3's ``DummyVecEnv`` returns,
+    through episode ends (terminal observations, Monitor's episode infos) and resets."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from alice_il.algorithms.gail import RolloutVecEnv
+
+    space = space_of(make(env_id))
+    pcfg = PolicyConfig(hidden=(16,), history=history, hide=hide).resolved(space)
+    task: Any = type("T", (), {"env_id": env_id, "env_kwargs": {"max_episode_steps": 7}})()
+    dim = space.obs_shape[0] - len(hide) + history * space.n_actions
+    mean, std = np.full(dim, 0.1, np.float32), np.full(dim, 2.0, np.float32)
+    envs = [cls([lambda: _view_env(task, pcfg, mean, std) for _ in range(3)]) for cls in (DummyVecEnv, RolloutVecEnv)]
+    for venv in envs:
+        venv.seed(5)
+    assert all(np.array_equal(x, y) for x, y in zip(*(venv.reset() for venv in envs)))
+    rng = np.random.default_rng(0)
+    done = 0
+    for _ in range(20):
+        acts = (rng.integers(space.n_actions, size=3) if space.discrete
+                else rng.uniform(-2, 2, size=(3, space.n_actions)).astype(np.float32))
+        old, new = (venv.step(acts.copy()) for venv in envs)
+        assert _same_step(old, new)
+        done += int(old[2].sum())
+    assert done >= 6  # episodes of 7 steps: every env ended twice
+
+
+def test_distribution_checks_are_restored() -> None:
+    import torch
+
+    from alice_il.algorithms.gail import no_distribution_checks
+
+    before = torch.distributions.Distribution._validate_args
+    with no_distribution_checks():
+        assert torch.distributions.Distribution._validate_args is False
+    assert torch.distributions.Distribution._validate_args is before
+
+
 def test_rows_alone_and_batched_are_identical() -> None:
     cfg = replace(BASE, hide=(1,), noise=0.3)
     batched = run_cell(cfg, [0, 1], progress=False)

@@ -1,12 +1,14 @@
 """Run a list of small cells under two checkouts and compare their rows field by field.
 
-    python tools/compare_rows.py OLD_SRC [NEW_SRC] [--cells smoke|alice|all] [--only TEXT] [--drop KEY] [--out DIR]
+    python tools/compare_rows.py OLD_SRC [NEW_SRC] [--cells smoke|alice|gail|all] [--only TEXT] [--drop KEY] [--out DIR]
 
 A refactor that must not change results proves it with this: each side runs the same cells (seeds
 0–2 batched, ``runner.run_cell``, no store) in its own process with ``PYTHONPATH`` set to its
 ``src`` folder and ``ALICE_IL_DATA`` set to a fresh folder, so neither shares a cache with the
 other. ``smoke`` is every built-in algorithm at its smoke params on CartPole and a toy MDP;
-``alice`` the ALICE family's code paths at small params, then its full defaults; ``all`` both.
+``alice`` the ALICE family's code paths at small params, then its full defaults; ``all`` both;
+``gail`` (not in ``all``) the algorithms that train member by member: GAIL at whole rollouts on
+presets with every view and on a continuous env, AIRL, Reset-IRL, SQIL and IQ-Learn at smoke params.
 Every row field is compared except the key, the code and row digests and the timing fields
 (``runner.is_timing``); ``--drop KEY`` also leaves out a field (at any depth) that the change
 removes on purpose. The side files are written after every cell under ``--out`` (a rerun
@@ -79,9 +81,28 @@ def _alice_cells() -> list[tuple[str, dict[str, Any]]]:
     return presets + small + defaults
 
 
+def _gail_cells() -> list[tuple[str, dict[str, Any]]]:
+    """The algorithms that train member by member (SB3 under a view env): GAIL at a few whole
+    rollouts on presets with each view (hidden indices, action history) and a continuous env, the
+    others at their smoke params."""
+    from alice_il.algorithms import api
+
+    api.load_builtin()
+    base = {"demos": 4, "steps": 200, "eval_episodes": 3, "heldout": 1, "max_steps": 200}
+    presets = ("cartpole/hard", "mountaincar/goldilocks", "acrobot/goldilocks", "yellow-light/latching")
+    out = [(f"{preset} gail", {"preset": preset, **base, "algo": "gail", "params": {"timesteps": 4096}})
+           for preset in presets]
+    out.append(("Pendulum-v1 gail", {**PENDULUM, "algo": "gail", "params": {"timesteps": 2048, "n_envs": 4}}))
+    out += [(f"{preset} {algo}", {"preset": preset, **base, "algo": algo, "params": dict(api.REGISTRY[algo].smoke_params or {})})
+            for preset in ("cartpole/hard", "acrobot/goldilocks") for algo in ("airl", "reset-irl", "sqil", "iq-learn")]
+    return out
+
+
 def cells(which: str) -> list[tuple[str, dict[str, Any]]]:
     smoke = [(f"{base['env']}/{algo}", {**base, "algo": algo, "params": params}) for base in (CARTPOLE, TOY)
              for algo, params in SMOKE]
+    if which == "gail":
+        return _gail_cells()
     return {"smoke": smoke, "alice": _alice_cells(), "all": smoke + _alice_cells()}[which]
 
 
@@ -142,7 +163,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("old", type=Path, nargs="?", help="the old checkout's src folder")
     ap.add_argument("new", type=Path, nargs="?", default=ROOT / "src", help="the new checkout's src folder")
-    ap.add_argument("--cells", choices=("smoke", "alice", "all"), default="all")
+    ap.add_argument("--cells", choices=("smoke", "alice", "gail", "all"), default="all")
     ap.add_argument("--only", help="run only the cells whose label contains this text")
     ap.add_argument("--drop", action="append", default=[], help="a row field or history key the change removes")
     ap.add_argument("--out", type=Path, help="where the side files go (a rerun resumes); default: a temporary folder")
