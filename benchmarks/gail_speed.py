@@ -5,10 +5,11 @@ its defaults (PPO with 8 envs × 256 steps per rollout, 10 epochs, batch 256, a 
 discriminator with 8 minibatch steps per rollout) for ``--timesteps`` env steps. The baseline is
 SB3 PPO with the same settings and network on the env's own reward (``DummyVecEnv`` of
 ``Monitor``-wrapped envs, no view, no discriminator), in the same run: best of ``--rounds``
-interleaved rounds of each, after a warm-up of each (imports). The ratio GAIL / PPO is the share
-of PPO's speed GAIL keeps (its discriminator, reward relabelling and view wrappers cost the
-rest); the CPU seconds of one regimes seed (100k env steps, rounded up to whole rollouts) are
-extrapolated from GAIL's CPU per env step.
+interleaved rounds of each, after a warm-up of each (imports). The ratio GAIL / PPO weighs
+GAIL's own work (the discriminator, the reward relabelling, the view wrappers) against what its
+vectorised env and training skip of the stock SB3 loop (per-step deep copies, distribution
+argument checks); the CPU seconds of one regimes seed (100k env steps, rounded up to whole
+rollouts) are extrapolated from GAIL's CPU per env step.
 
     python benchmarks/gail_speed.py [--timesteps 20480] [--rounds 2] [--json]
 """
