@@ -136,11 +136,11 @@ class RolloutVecEnv(DummyVecEnv):
                 info["terminal_observation"] = obs
                 obs, self.reset_infos[i] = env.reset()
             self.buf_infos[i] = info
-            self.buf_obs[None][i] = obs
-        return self.buf_obs[None].copy(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
+            self.buf_obs[None][i] = obs  # type: ignore[index]  # SB3 keys a Box space's buffer by None
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
 
     def _obs_from_buf(self) -> Any:
-        return self.buf_obs[None].copy()
+        return self.buf_obs[None].copy()  # type: ignore[index]
 
 
 @contextlib.contextmanager
