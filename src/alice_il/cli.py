@@ -336,7 +336,7 @@ def _expert_spec(a: argparse.Namespace, spec: str | None) -> str | None:
     ``--trust-pickle``, the files it names are trusted to be unpickled."""
     from alice_il.experiments.config import ConfigError
     from alice_il.experiments.validate import trust_expert
-    from alice_il.experts.load import VECNORM_SEP
+    from alice_il.experts.spec import VECNORM_SEP
 
     if a.expert_vecnormalize:
         if not (spec or "").endswith(".zip"):
@@ -362,7 +362,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from alice_il.experiments.validate import (
         check_cell,
         check_data_dir,
-        check_env_of,
+        check_torch_free,
         check_writable_dir,
         open_store,
         trust_expert,
@@ -401,8 +401,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
     if a.cell_timeout is not None:
         check_range("--cell-timeout", a.cell_timeout, 0, MAX_CELL_TIMEOUT, lo_open=True,
                     fix="the seconds the cell may run, e.g. 3600")
-    check_env_of(cfg, [cfg.seed])  # a bad env or horizon, in a second (no torch)
-    api.resolve(cfg.algo)  # an unknown algorithm, or a plug-in that does not import, before the store is opened
+    check_torch_free(cfg, [cfg.seed])  # env, horizon, learner's view, algorithm name, expert files: in a second
+    api.resolve(cfg.algo)  # a plug-in that does not import, before the store is opened
     # the runner imports torch: after the checks that need none
     from alice_il.experiments.backends import runs_user_code
     from alice_il.experiments.runner import cell_keys, run_cell, same_results

@@ -30,7 +30,7 @@ An algorithm is one file: a config dataclass and one train function, registered 
 The registry (``REGISTRY``, in registration order) is the one list of algorithms: the CLI's
 choices, the report's order, the runner's checks, ``alice-il algos``, the docs' generated tables
 and the contract tests (with each spec's ``smoke_params``) all read it: a built-in algorithm is its
-module and its line in ``BUILTIN`` (``algorithms/builtin.py``). An algorithm outside the package plugs in by import path
+module and its lines in ``ALGORITHMS`` (``algorithms/builtin.py``). An algorithm outside the package plugs in by import path
 (``--algo pkg.module:attr``, where ``attr`` is the decorated function), without registering
 globally (``resolve``).
 """
@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from alice_il.algorithms.builtin import BUILTIN
+from alice_il.algorithms.builtin import ALGORITHMS, BUILTIN
 from alice_il.algorithms.listing import _default_needs, describe, field_docs  # noqa: F401 (specs as text)
 from alice_il.envs import Space
 from alice_il.types import ConfigError, Policy, Trajectory
@@ -350,18 +350,26 @@ def load_builtin() -> None:
         importlib.import_module(mod)
 
 
+def check_name(name: str) -> None:
+    """Refuse an algorithm name that is neither registered, nor built in (``ALGORITHMS``), nor a
+    plug-in's ``module:attr``; imports no algorithm module (no torch)."""
+    if name in REGISTRY or name in ALGORITHMS or ":" in name:
+        return
+    import difflib
+
+    names = list(dict.fromkeys([*ALGORITHMS, *REGISTRY]))
+    near = difflib.get_close_matches(name, names, n=1)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    raise ConfigError(f"algo {name!r} is unknown{hint}; choose one of {', '.join(names)} or give a plug-in as "
+                      "'package.module:attr'")
+
+
 def resolve(name: str) -> Spec:
     """A registered algorithm by name, or a plug-in by ``module:attr`` (the decorated function)."""
+    check_name(name)
     load_builtin()
     if name in REGISTRY:
         return REGISTRY[name]
-    if ":" not in name:
-        import difflib
-
-        near = difflib.get_close_matches(name, list(REGISTRY), n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
-        raise ConfigError(f"algo {name!r} is unknown{hint}; choose one of {', '.join(REGISTRY)} or give a plug-in as "
-                          "'package.module:attr'")
     module, attr = name.split(":", 1)
     fix = "check the module path (PYTHONPATH) and name"
     try:

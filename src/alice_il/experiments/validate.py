@@ -74,8 +74,8 @@ def check_task(env_id: str, env_kwargs: dict[str, Any], field: str = "run.max_st
 
 def check_learner(hide: Sequence[int], hidden: Sequence[int], history: int, head: str, space: Space, where: str) -> None:
     """The learner's view and head fit the env: hide indices within its observation (not all of
-    them) and a head for its kind of actions."""
-    from alice_il.policies import PolicyConfig
+    them) and a head for its kind of actions. Imports no torch."""
+    from alice_il.policy_config import PolicyConfig
 
     try:
         PolicyConfig(hidden=tuple(hidden), head=head, history=history, hide=tuple(hide)).resolved(space)
@@ -88,7 +88,8 @@ def check_learner(hide: Sequence[int], hidden: Sequence[int], history: int, head
 
 def trust_expert(spec: str | None) -> None:
     """``--trust-pickle``: allow the SB3 zip (and VecNormalize file) named by ``spec`` to be unpickled."""
-    from alice_il.experts.load import split_spec, trust_pickle
+    from alice_il.experts.load import trust_pickle
+    from alice_il.experts.spec import split_spec
 
     if spec:
         model, vn = split_spec(spec)
@@ -96,12 +97,14 @@ def trust_expert(spec: str | None) -> None:
             trust_pickle(model, *([vn] if vn else []))
 
 
-def check_env_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any] | None = None
-                 ) -> tuple[Space, int | None]:
-    """The part of ``check_cell`` that imports no learner (no torch), so a bad env or horizon is
-    refused in a second: the seeds and the env (made and probed); its ``Space`` and state size.
-    A plug-in algorithm is imported first: its module may register the env it runs on."""
+def check_torch_free(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any] | None = None
+                     ) -> tuple[Space, int | None]:
+    """The part of ``check_cell`` that imports no torch, so its refusals take a second: the seeds,
+    the env (made and probed), the learner's view of it, the algorithm's name and the expert spec's
+    files (``experts.spec.check_spec``); the env's ``Space`` and state size. A plug-in algorithm
+    is imported first: its module may register the env it runs on."""
     from alice_il.algorithms import api
+    from alice_il.experts.spec import check_spec
 
     cache = {} if cache is None else cache
     if ":" in cfg.algo:
@@ -111,7 +114,11 @@ def check_env_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any
     task_key = json.dumps([cfg.env, kw], sort_keys=True, default=str)
     if task_key not in cache:
         cache[task_key] = check_task(cfg.env, kw)
-    return cache[task_key]  # type: ignore[no-any-return]
+    space, state_dim = cache[task_key]
+    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")
+    api.check_name(cfg.algo)
+    check_spec(cfg.expert)
+    return space, state_dim
 
 
 def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = None,
@@ -123,9 +130,8 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
     from alice_il.algorithms import api
 
     cache = {} if cache is None else cache
-    space, state_dim = check_env_of(cfg, seeds, cache)
-    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")  # imports the policies (torch)
-    api.resolve(cfg.algo)  # an unknown algorithm; the built-ins import torch, so after the checks that need none
+    space, state_dim = check_torch_free(cfg, seeds, cache)
+    api.resolve(cfg.algo)  # the built-ins import torch, so after the checks that need none
     from alice_il.experiments import runner
     from alice_il.experts import load_expert
 

@@ -20,11 +20,12 @@ from safetensors.torch import load_file, save_file
 
 from alice_il.envs import Space
 from alice_il.experts.core import Expert, ExpertError, _network_problem, check_network, mlp_forward
+from alice_il.experts.spec import CARD as CARD  # re-exported: alice_il.experts.exported.CARD
 from alice_il.utils import atomic_path, atomic_write_text, load_json, regular_file, stable_hash
 
 FORMAT = "alice-il-expert"
 FORMAT_VERSION = 1
-WEIGHTS, CARD = "weights.safetensors", "card.json"
+WEIGHTS = "weights.safetensors"
 
 
 def file_sha256(path: Path) -> str:

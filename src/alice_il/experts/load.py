@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import importlib
 import os
-import re
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -16,18 +15,11 @@ import numpy as np
 
 from alice_il.envs import Space, check_env, make, space_of
 from alice_il.experts.core import Expert, ExpertError, Forward, mlp_forward
-from alice_il.experts.exported import CARD, load_exported
+from alice_il.experts.exported import load_exported
+from alice_il.experts.spec import CARD, SPEC_FORMS, check_spec, check_zip_files, split_spec
 from alice_il.types import action_problem
-from alice_il.utils import regular_file
 
 ZOO = Path(__file__).parent / "zoo"
-_MODULE_ATTR = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
-SPEC_FORMS = (
-    "None or 'zoo' (the shipped expert), a directory with card.json (an exported expert), "
-    "a path to an SB3 .zip (needs trust_pickle), or 'module:attr' naming a scripted expert (a callable on observation batches)"
-)
-#: ``MODEL.zip::VECNORMALIZE.pkl`` names an SB3 model together with its VecNormalize statistics.
-VECNORM_SEP = "::"
 #: Files trusted to be unpickled (absolute paths, separated by ``os.pathsep``), read by every
 #: consent check: ``trust_pickle()`` (the CLI's ``--trust-pickle``) adds to it, which is how the
 #: consent reaches the worker processes a run starts; setting it yourself grants the same consent.
@@ -45,14 +37,6 @@ def trust_pickle(*paths: str | os.PathLike[str]) -> None:
 def _trusted() -> set[str]:
     """The trusted files, resolved (a relative entry is taken from the current directory)."""
     return {str(Path(p).resolve()) for p in os.environ.get(TRUST_ENV, "").split(os.pathsep) if p}
-
-
-def split_spec(spec: str) -> tuple[str, str | None]:
-    """``"m.zip::vn.pkl"`` -> ``("m.zip", "vn.pkl")``; any other spec -> ``(spec, None)``."""
-    if VECNORM_SEP in spec and spec.split(VECNORM_SEP, 1)[0].endswith(".zip"):
-        model, vn = spec.split(VECNORM_SEP, 1)
-        return model, vn
-    return spec, None
 
 
 def shipped_experts() -> list[str]:
@@ -99,21 +83,16 @@ def _load(spec: str | None, env_id: str, env: gym.Env, space: Space, probe: np.n
           vecnormalize: str | os.PathLike[str] | None) -> Expert:
     if spec is None or spec == "zoo":
         return _load_shipped(env_id, space)
+    check_spec(spec, vecnormalize)  # a directory with its card, a .zip that exists, or module:attr
     model, vn = split_spec(spec)
     if vecnormalize is not None:
         vn = os.fspath(vecnormalize)
     path = Path(model)
     if path.is_dir():
-        if not (path / CARD).exists():
-            raise ExpertError(
-                f"expert directory {path} has no {CARD}; pass a directory written by train_expert"
-            )
         return load_exported(path, env_id, space)
     if model.endswith(".zip"):
         return _load_zip(path, env_id, env, space, trust, None if vn is None else Path(vn))
-    if _MODULE_ATTR.fullmatch(spec):
-        return _load_scripted(spec, env_id, space, probe)
-    raise ExpertError(f"unknown expert spec {spec!r} (no such directory or .zip); use {SPEC_FORMS}")
+    return _load_scripted(spec, env_id, space, probe)
 
 
 def _check_probe(expert: Expert, spec: str | None, probe: np.ndarray) -> None:
@@ -175,14 +154,7 @@ def open_zip(path: Path, env_id: str, env: gym.Env, trust: bool, vn_path: Path |
     checks every ``.zip`` gets first: regular files that exist, consent to unpickle them
     (``is_trusted``), a zip archive; then the model's spaces against ``env``'s. Returns
     (algorithm name, model, VecNormalize or None)."""
-    regular_file(path, "SB3 model", ExpertError)
-    vn_flag = "--vecnormalize" if exporting else "--expert-vecnormalize"
-    if vn_path is not None:
-        regular_file(vn_path, "VecNormalize file", ExpertError)
-    if not path.is_file():
-        raise ExpertError(f"SB3 model {path} does not exist; check the path")
-    if vn_path is not None and not vn_path.is_file():
-        raise ExpertError(f"VecNormalize file {vn_path} does not exist; check {vn_flag}")
+    check_zip_files(path, vn_path, "--vecnormalize" if exporting else "--expert-vecnormalize")
     if not is_trusted(path, trust):
         raise _untrusted(path, "SB3 model", env_id, exporting=exporting)
     if vn_path is not None and not is_trusted(vn_path, trust):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,40 +26,15 @@ from safetensors.torch import load_file, save_file
 
 from alice_il.envs import Space
 from alice_il.envs.wrappers import encode_actions
-from alice_il.policies.heads import HEADS, squash
 from alice_il.policies.heads import decode as decode  # re-exported: alice_il.policies.decode
 from alice_il.policies.heads import imitation_loss as imitation_loss
+from alice_il.policies.heads import squash
+from alice_il.policy_config import PolicyConfig as PolicyConfig  # re-exported: alice_il.policies.PolicyConfig
 from alice_il.utils import atomic_path, atomic_write_text
 
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh}
 NP_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {"relu": lambda h: np.maximum(h, 0.0), "tanh": np.tanh}
 FORMAT_VERSION = 1
-
-
-@dataclass(frozen=True)
-class PolicyConfig:
-    """The learner class. ``hidden=()`` is a linear policy."""
-
-    hidden: tuple[int, ...] = (64,)
-    activation: str = "relu"
-    head: str = "auto"  # auto: categorical for discrete, deterministic for continuous
-    history: int = 0
-    hide: tuple[int, ...] = ()
-
-    def resolved(self, space: Space) -> PolicyConfig:
-        head = self.head
-        if head == "auto":
-            head = "categorical" if space.discrete else "deterministic"
-        if head not in HEADS:
-            raise ValueError(f"unknown head {head!r}; choose one of {HEADS}")
-        if (head == "categorical") != space.discrete:
-            raise ValueError(f"head {head!r} does not fit a {'discrete' if space.discrete else 'continuous'} action space")
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"unknown activation {self.activation!r}; choose one of {sorted(ACTIVATIONS)}")
-        bad = [i for i in self.hide if not 0 <= i < space.obs_shape[0]]
-        if bad:
-            raise ValueError(f"hide indices {bad} out of range for observations of size {space.obs_shape[0]}")
-        return replace(self, head=head, hidden=tuple(self.hidden), hide=tuple(sorted(set(self.hide))))
 
 
 def keep_indices(cfg: PolicyConfig, space: Space) -> np.ndarray:

@@ -24,11 +24,11 @@ import numpy as np
 import torch
 
 from alice_il.envs import Space
+from alice_il.policy_config import HEADS as HEADS  # re-exported: alice_il.policies.heads.HEADS
 
 if TYPE_CHECKING:
     from alice_il.policies import PolicyConfig
 
-HEADS = ("categorical", "deterministic", "gaussian")
 LOG_STD_RANGE = (-5.0, 2.0)
 
 Array = TypeVar("Array", np.ndarray, torch.Tensor)
