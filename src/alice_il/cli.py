@@ -348,7 +348,6 @@ def _expert_spec(a: argparse.Namespace, spec: str | None) -> str | None:
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
-    from alice_il.algorithms import api
     from alice_il.experiments.config import (
         ConfigError,
         RunConfig,
@@ -360,6 +359,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
     from alice_il.experiments.presets import apply_preset
     from alice_il.experiments.suites import MAX_CELL_TIMEOUT
     from alice_il.experiments.validate import (
+        check_algorithm,
         check_cell,
         check_data_dir,
         check_torch_free,
@@ -401,8 +401,8 @@ def _cmd_run(a: argparse.Namespace) -> int:
     if a.cell_timeout is not None:
         check_range("--cell-timeout", a.cell_timeout, 0, MAX_CELL_TIMEOUT, lo_open=True,
                     fix="the seconds the cell may run, e.g. 3600")
-    check_torch_free(cfg, [cfg.seed])  # env, horizon, learner's view, algorithm name, expert files: in a second
-    api.resolve(cfg.algo)  # a plug-in that does not import, before the store is opened
+    _, state_dim = check_torch_free(cfg, [cfg.seed])  # env, horizon, learner's view, algorithm name, expert files
+    check_algorithm(cfg, state_dim is not None)  # params, before the store is opened (imports only the algorithm)
     # the runner imports torch: after the checks that need none
     from alice_il.experiments.backends import runs_user_code
     from alice_il.experiments.runner import cell_keys, run_cell, same_results

@@ -365,11 +365,15 @@ def check_name(name: str) -> None:
 
 
 def resolve(name: str) -> Spec:
-    """A registered algorithm by name, or a plug-in by ``module:attr`` (the decorated function)."""
+    """A registered algorithm by name, or a plug-in by ``module:attr`` (the decorated function).
+    A built-in name imports only its own module (``ALGORITHMS``; bc's, dagger's and dart's
+    import no torch)."""
     check_name(name)
-    load_builtin()
+    if name in ALGORITHMS:
+        importlib.import_module(ALGORITHMS[name])
     if name in REGISTRY:
         return REGISTRY[name]
+    load_builtin()
     module, attr = name.split(":", 1)
     fix = "check the module path (PYTHONPATH) and name"
     try:

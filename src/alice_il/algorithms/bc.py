@@ -16,14 +16,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from alice_il.algorithms.api import NoConfig, Trained, TrainInputs, TrainResult, algorithm
-from alice_il.algorithms.fit import FitConfig, FitResult, fit_policies, split_by_trajectory
 from alice_il.envs import Space
-from alice_il.policies import PolicyConfig, features
+from alice_il.learner_config import FitConfig, PolicyConfig, features
 from alice_il.types import Trajectory, check_trajectories, flatten
+
+if TYPE_CHECKING:
+    from alice_il.algorithms.fit import FitResult
+
+# The fit (torch) is imported where it is called: this module and its configs import without torch,
+# so the command line checks a run's params before torch is imported (the same in dagger and dart).
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,8 @@ def build_pool(
     demo_sets: Sequence[list[Trajectory]], seeds: Sequence[int], pcfg: PolicyConfig, space: Space, val_fraction: float
 ) -> Pool:
     """Features and labels of each member's demonstrations, split by trajectory per member."""
+    from alice_il.algorithms.fit import split_by_trajectory
+
     Xs, Ys, tr, va, offs = [], [], [], [], []
     off = 0
     for trajs, seed in zip(demo_sets, seeds):
@@ -87,6 +95,8 @@ def train_bc(
 
     The fit behind ``train`` that other algorithms start from (their BC start); from outside the
     package, call ``train(TrainInputs.from_demos(...), NoConfig())``."""
+    from alice_il.algorithms.fit import fit_policies
+
     if len(demo_sets) != len(seeds):
         raise ValueError(f"got {len(demo_sets)} demonstration sets for {len(seeds)} seeds")
     check_trajectories([tr for trajs in demo_sets for tr in trajs], space)  # shapes and actions fit the env

@@ -24,19 +24,23 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from alice_il import seeds as streams
 from alice_il.algorithms.api import Trained, TrainInputs, TrainResult, algorithm
-from alice_il.algorithms.fit import fit_policies
 from alice_il.algorithms.iterates import run_iterates, select_iterate
 from alice_il.data import rollout
 from alice_il.envs import Space
-from alice_il.policies import LearnerPolicy, PolicyConfig, features
+from alice_il.learner_config import PolicyConfig, features
 from alice_il.types import Policy, Trajectory, flatten
+
+if TYPE_CHECKING:
+    from alice_il.policies import LearnerPolicy
+
+# fit_policies (torch) is imported where it is called, as in bc.py: the config imports without torch
 
 
 # ---- β schedules: round i = 1 … N -> probability of executing the expert's action ----------
@@ -225,6 +229,8 @@ def _round_row(r: int, seed: int, data: _Data, mix: MixturePolicy, trajs: list[T
 def _rounds(task: TrainInputs, cfg: DaggerConfig, data: list[_Data], start: list[LearnerPolicy],
             t0: float) -> tuple[list[list[LearnerPolicy]], list[dict[str, Any]]]:
     """Rounds 1 … N from the BC start: every iterate (one policy per member) and the history."""
+    from alice_il.algorithms.fit import fit_policies
+
     pcfg, space, val_fraction = task.bc.policy.resolved(task.space), task.space, task.bc.val_fraction
     beta = cfg.schedule()
     refit_cfg = replace(task.bc.fit, steps=cfg.round_steps if cfg.round_steps is not None else task.bc.fit.steps)
@@ -277,6 +283,8 @@ def _trained(m: int, seed: int, cfg: DaggerConfig, data: _Data, iterates: list[l
 @algorithm("dagger", config=DaggerConfig, needs={"demos", "expert"}, smoke_params={"rounds": 2, "episodes": 2}, role="reference")
 def train(task: TrainInputs, cfg: DaggerConfig) -> TrainResult:
     """DAgger from each seed's demonstrations, labelling every visited state with the seed's expert."""
+    from alice_il.algorithms.fit import fit_policies
+
     cfg.check()
     pcfg = task.bc.policy.resolved(task.space)
     data = [_Data() for _ in task.members]

@@ -28,18 +28,21 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from alice_il import seeds as streams
 from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.bc import build_pool
-from alice_il.algorithms.fit import fit_policies
 from alice_il.data import Noise, rollout
 from alice_il.envs import Space
-from alice_il.policies import LearnerPolicy
 from alice_il.types import ConfigError, Trajectory, check_range, flatten
+
+if TYPE_CHECKING:
+    from alice_il.policies import LearnerPolicy
+
+# fit_policies (torch) is imported where it is called, as in bc.py: the config imports without torch
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,8 @@ def noise_for(error: float, space: Space, scale: float = 1.0) -> Noise:
 def _fit(task: TrainInputs, data: list[list[Trajectory]], desc: str) -> tuple[list[LearnerPolicy], list[list[Trajectory]]]:
     """BC on every member's data (one batched fit); returns the policies and each member's
     validation trajectories (the held-out split of this fit)."""
+    from alice_il.algorithms.fit import fit_policies
+
     pcfg = task.bc.policy.resolved(task.space)
     pool = build_pool(data, task.seeds, pcfg, task.space, task.bc.val_fraction)
     res = fit_policies(pool.X, pool.Y, pool.train_idx, pool.val_idx, task.seeds, pcfg, task.space, task.bc.fit,

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from alice_il import seeds as streams
 from alice_il.envs import Space
+from alice_il.learner_config import FitConfig as FitConfig  # re-exported (importable without torch)
 from alice_il.policies import (
     EnsembleMLP,
     LearnerPolicy,
@@ -29,36 +30,6 @@ from alice_il.policies import (
     new_policies,
     out_dim,
 )
-from alice_il.types import CHECKPOINTS, STANDARDIZE, check_choice
-
-
-@dataclass(frozen=True)
-class FitConfig:
-    """Optimisation settings."""
-
-    lr: float = 1e-3
-    """Adam learning rate."""
-    steps: int = 100_000
-    """Gradient steps (the paper's classic-control budget is 100k)."""
-    batch_size: int = 256
-    """Minibatch size per member."""
-    weight_decay: float = 0.0
-    """L2 penalty (decoupled, AdamW)."""
-    eval_every: int = 1_000
-    """Validate (and checkpoint the best member) every this many steps."""
-    standardize: str = "feature"
-    """Input scaling, from the member's own training rows (so rows stay batch-independent):
-    ``"feature"`` (each feature to mean 0, std 1), ``"global"`` (each feature centred, all divided
-    by one scale, the RMS of the features' stds: the observation's relative scales are kept) or
-    ``"none"`` (the raw features; the policy records mean 0, std 1)."""
-    checkpoint: str = "best-val"
-    """Weights each member returns: ``"best-val"`` (lowest validation loss, checked every
-    ``eval_every`` steps; a warm start is a candidate too) or ``"final"`` (the last step's;
-    validation is still computed and logged). Without validation rows both are the final weights."""
-
-    def __post_init__(self) -> None:
-        check_choice("standardize", self.standardize, STANDARDIZE)
-        check_choice("checkpoint", self.checkpoint, CHECKPOINTS)
 
 
 @dataclass

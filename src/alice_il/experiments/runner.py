@@ -17,19 +17,16 @@ import numpy as np
 
 from alice_il import __version__, seeds
 from alice_il.algorithms import api
-from alice_il.algorithms.bc import BCConfig
-from alice_il.algorithms.fit import FitConfig
 from alice_il.data import Noise, RandomPolicy, collect_demos
 from alice_il.envs import Space, make, space_of, supports_state
 from alice_il.experiments.config import CellFailed, ConfigError, RunConfig, env_kwargs_of, json_ready, to_dict
 from alice_il.experiments.logs import write_history
 from alice_il.experiments.provenance import code_digest, demos_digest, module_digest, platform_info
 from alice_il.experiments.store import Store, row_digest
-from alice_il.experiments.validate import check_cell
+from alice_il.experiments.validate import bc_config, check_algorithm, check_cell
 from alice_il.experts import load_expert
 from alice_il.experts.digest import expert_digest
 from alice_il.metrics import evaluate, heldout_error, normalized_score
-from alice_il.policies import PolicyConfig
 from alice_il.types import Policy
 from alice_il.utils import describe_exception, format_exception, interrupted_by_signal, stable_hash
 
@@ -125,32 +122,6 @@ def check_result(result: Any, cfg: RunConfig, seeds: Sequence[int]) -> None:
                            "and lists and dicts of them)")
     if not isinstance(result.history, list) or not all(isinstance(h, dict) for h in result.history):
         raise fail("train returned a history that is not a list of dicts (rows with a \"seed\" and a step key)")
-
-
-def bc_config(cfg: RunConfig) -> BCConfig:
-    """The run's learner settings (class, view, optimisation, validation split) as a ``BCConfig``."""
-    c = cfg
-    return BCConfig(
-        policy=PolicyConfig(hidden=c.hidden, head=c.head, history=c.effective_history, hide=c.hide),
-        fit=FitConfig(lr=c.lr, steps=c.steps, batch_size=c.batch_size, weight_decay=c.weight_decay, standardize=c.standardize, checkpoint=c.checkpoint),
-        val_fraction=c.val_fraction if c.val_fraction is not None else api.resolve(c.algo).val_fraction,  # its default
-    )
-
-
-def check_algorithm(cfg: RunConfig, sim_state: bool) -> tuple[api.Spec, Any, frozenset[str]]:
-    """The cell's algorithm, its parsed params and what it needs; refuses (before any work) bad
-    params and a simulator state the env lacks."""
-    spec = api.resolve(cfg.algo)
-    acfg = spec.parse(cfg.params, bc_config(cfg), where=f"params ({cfg.algo})")
-    try:
-        needs = spec.needs_of(acfg)
-    except (Exception, SystemExit) as e:  # a plug-in's needs_for failed
-        raise ConfigError(f"params ({cfg.algo}): its needs_for failed: {describe_exception(e)}") from e
-    if "sim_state" in needs and not sim_state:
-        hint = f"; {spec.no_state_hint}" if spec.no_state_hint else ""
-        raise ConfigError(f"{cfg.algo} with these params needs a simulator state, which {cfg.env} does not offer "
-                          f"(define get_sim_state()/set_sim_state() on the env){hint}")
-    return spec, acfg, needs
 
 
 def env_has_state(env_id: str, env_kwargs: dict[str, Any]) -> bool:

@@ -21,12 +21,16 @@ import sqlite3
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from alice_il.envs import Space, check_env, has_time_limit, make, space_of, state_size
 from alice_il.experiments.config import SEED_LIMIT, ConfigError, RunConfig, check_range, env_kwargs_of
 from alice_il.experiments.store import Store, default_path
-from alice_il.utils import data_root, inside_data, make_dir
+from alice_il.utils import data_root, describe_exception, inside_data, make_dir
+
+if TYPE_CHECKING:
+    from alice_il.algorithms.api import Spec
+    from alice_il.algorithms.bc import BCConfig
 
 #: Environment variables holding positive integers, with their upper bounds.
 INT_ENV_VARS = {"ALICE_IL_WORKERS": 1024, "ALICE_IL_THREADS": 1024}
@@ -75,7 +79,7 @@ def check_task(env_id: str, env_kwargs: dict[str, Any], field: str = "run.max_st
 def check_learner(hide: Sequence[int], hidden: Sequence[int], history: int, head: str, space: Space, where: str) -> None:
     """The learner's view and head fit the env: hide indices within its observation (not all of
     them) and a head for its kind of actions. Imports no torch."""
-    from alice_il.policy_config import PolicyConfig
+    from alice_il.learner_config import PolicyConfig
 
     try:
         PolicyConfig(hidden=tuple(hidden), head=head, history=history, hide=tuple(hide)).resolved(space)
@@ -121,18 +125,49 @@ def check_torch_free(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str,
     return space, state_dim
 
 
+def bc_config(cfg: RunConfig) -> BCConfig:
+    """The run's learner settings (class, view, optimisation, validation split) as a ``BCConfig``."""
+    from alice_il.algorithms import api
+    from alice_il.algorithms.bc import BCConfig
+    from alice_il.learner_config import FitConfig, PolicyConfig
+
+    c = cfg
+    return BCConfig(
+        policy=PolicyConfig(hidden=c.hidden, head=c.head, history=c.effective_history, hide=c.hide),
+        fit=FitConfig(lr=c.lr, steps=c.steps, batch_size=c.batch_size, weight_decay=c.weight_decay, standardize=c.standardize, checkpoint=c.checkpoint),
+        val_fraction=c.val_fraction if c.val_fraction is not None else api.resolve(c.algo).val_fraction,  # its default
+    )
+
+
+def check_algorithm(cfg: RunConfig, sim_state: bool) -> tuple[Spec, Any, frozenset[str]]:
+    """The cell's algorithm, its parsed params and what it needs; refuses (before any work) bad
+    params and a simulator state the env lacks. Imports the algorithm's own module only (torch,
+    except for the baselines, bc, dagger and dart)."""
+    from alice_il.algorithms import api
+
+    spec = api.resolve(cfg.algo)
+    acfg = spec.parse(cfg.params, bc_config(cfg), where=f"params ({cfg.algo})")
+    try:
+        needs = spec.needs_of(acfg)
+    except (Exception, SystemExit) as e:  # a plug-in's needs_for failed
+        raise ConfigError(f"params ({cfg.algo}): its needs_for failed: {describe_exception(e)}") from e
+    if "sim_state" in needs and not sim_state:
+        hint = f"; {spec.no_state_hint}" if spec.no_state_hint else ""
+        raise ConfigError(f"{cfg.algo} with these params needs a simulator state, which {cfg.env} does not offer "
+                          f"(define get_sim_state()/set_sim_state() on the env){hint}")
+    return spec, acfg, needs
+
+
 def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = None,
                cache: dict[str, Any] | None = None) -> None:
     """Everything about one cell that can be checked before demonstrations are collected: the
     algorithm and its params, the seeds, the env and the learner's view of it, the expert, and
     (given ``store``) that the results store is writable. ``cache`` shares env / expert checks
     between the cells of a suite."""
-    from alice_il.algorithms import api
 
     cache = {} if cache is None else cache
     space, state_dim = check_torch_free(cfg, seeds, cache)
-    api.resolve(cfg.algo)  # the built-ins import torch, so after the checks that need none
-    from alice_il.experiments import runner
+    check_algorithm(cfg, sim_state=state_dim is not None)  # imports the algorithm's module: after the checks above
     from alice_il.experts import load_expert
 
     expert_key = json.dumps(["expert", cfg.env, cfg.expert])
@@ -141,7 +176,6 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
     expert = cache[expert_key]
     if expert.space.discrete != space.discrete or expert.space.n_actions != space.n_actions:
         raise ConfigError(f"run.expert {cfg.expert or 'zoo'} acts in {expert.space} but {cfg.env} needs {space}")
-    runner.check_algorithm(cfg, sim_state=state_dim is not None)  # params, and a simulator state if needed
     if cfg.dataset:  # the user's demonstrations: readable, fitting the env, enough of them
         from alice_il.data.datasets import load_dataset
 

@@ -25,31 +25,18 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from alice_il.envs import Space
-from alice_il.envs.wrappers import encode_actions
+from alice_il.learner_config import PolicyConfig as PolicyConfig
+from alice_il.learner_config import features as features
+from alice_il.learner_config import keep_indices as keep_indices
 from alice_il.policies.heads import decode as decode  # re-exported: alice_il.policies.decode
 from alice_il.policies.heads import imitation_loss as imitation_loss
 from alice_il.policies.heads import squash
-from alice_il.policy_config import PolicyConfig as PolicyConfig  # re-exported: alice_il.policies.PolicyConfig
 from alice_il.utils import atomic_path, atomic_write_text
 
+# PolicyConfig, features and keep_indices live in alice_il.learner_config (no torch), re-exported here
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh}
 NP_ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {"relu": lambda h: np.maximum(h, 0.0), "tanh": np.tanh}
 FORMAT_VERSION = 1
-
-
-def keep_indices(cfg: PolicyConfig, space: Space) -> np.ndarray:
-    hide = set(cfg.hide)
-    return np.array([i for i in range(space.obs_shape[0]) if i not in hide], dtype=np.int64)
-
-
-def features(obs: np.ndarray, prev_actions: np.ndarray, cfg: PolicyConfig, space: Space) -> np.ndarray:
-    """The learner's input: masked observation + encoded previous actions, (n, F) float32."""
-    obs = np.asarray(obs, dtype=np.float32)
-    x = obs[:, keep_indices(cfg, space)]
-    if cfg.history == 0:
-        return x
-    prev = np.asarray(prev_actions)[:, : cfg.history]
-    return np.concatenate([x, encode_actions(prev, space.discrete, space.n_actions)], axis=1)
 
 
 def feature_dim(cfg: PolicyConfig, space: Space) -> int:

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from alice_il.envs import Space
-from alice_il.policy_config import HEADS as HEADS  # re-exported: alice_il.policies.heads.HEADS
+from alice_il.learner_config import HEADS as HEADS  # re-exported: alice_il.policies.heads.HEADS
 
 if TYPE_CHECKING:
     from alice_il.policies import PolicyConfig
