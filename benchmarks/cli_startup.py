@@ -43,6 +43,7 @@ CASES: list[tuple[str, list[str], int]] = [
     ("bad-hide", [*CART, "--hide", "99"], 2),
     ("unknown-algo", ["run", "--env", "CartPole-v1", "--algo", "bcc"], 2),
     ("bad-param", ["run", "--env", "CartPole-v1", "--algo", "dagger", "--param", "rounds=-1"], 2),
+    ("bad-param-gail", ["run", "--env", "CartPole-v1", "--algo", "gail", "--param", "nope=1"], 2),  # its module imports torch
     ("missing-expert", ["run", "--env", "Acrobot-v1", "--algo", "bc", "--expert", "/nonexistent/expert"], 2),
     ("demos-info-missing", ["demos", "info", "/nonexistent.npz"], 2),
 ]
