@@ -127,7 +127,7 @@ def test_code_digest_follows_result_affecting_source(tmp_path: Path) -> None:
     (root / "experiments" / "report.py").write_text("# the report cannot change a row\n")
     presets = root / "experiments" / "presets.py"
     presets.write_text(presets.read_text().replace('"calibration": "', '"calibration": "re-measured: ', 1))
-    fit = root / "algorithms" / "fit.py"
+    fit = root / "learner_config.py"  # FitConfig, which the fitting code (imported by the runner) reads
     text = fit.read_text()
     edited = text.replace('"""', '"""Edited documentation. ', 1) + "\n# a comment\n"
     assert "eval_every: int = 1_000\n" in edited
