@@ -21,13 +21,17 @@ import sqlite3
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from alice_il.envs import Space, check_env, has_time_limit, make, space_of, state_size
 from alice_il.experiments.config import SEED_LIMIT, ConfigError, RunConfig, check_range, env_kwargs_of
 from alice_il.experiments.provenance import fit_cache_on
 from alice_il.experiments.store import Store, default_path
-from alice_il.utils import data_root, inside_data, make_dir
+from alice_il.utils import data_root, describe_exception, inside_data, make_dir
+
+if TYPE_CHECKING:
+    from alice_il.algorithms.api import Spec
+    from alice_il.algorithms.bc import BCConfig
 
 #: Environment variables holding positive integers, with their upper bounds.
 INT_ENV_VARS = {"ALICE_IL_WORKERS": 1024, "ALICE_IL_THREADS": 1024}
@@ -77,8 +81,8 @@ def check_task(env_id: str, env_kwargs: dict[str, Any], field: str = "run.max_st
 
 def check_learner(hide: Sequence[int], hidden: Sequence[int], history: int, head: str, space: Space, where: str) -> None:
     """The learner's view and head fit the env: hide indices within its observation (not all of
-    them) and a head for its kind of actions."""
-    from alice_il.policies import PolicyConfig
+    them) and a head for its kind of actions. Imports no torch."""
+    from alice_il.learner_config import PolicyConfig
 
     try:
         PolicyConfig(hidden=tuple(hidden), head=head, history=history, hide=tuple(hide)).resolved(space)
@@ -91,7 +95,8 @@ def check_learner(hide: Sequence[int], hidden: Sequence[int], history: int, head
 
 def trust_expert(spec: str | None) -> None:
     """``--trust-pickle``: allow the SB3 zip (and VecNormalize file) named by ``spec`` to be unpickled."""
-    from alice_il.experts.load import split_spec, trust_pickle
+    from alice_il.experts.load import trust_pickle
+    from alice_il.experts.spec import split_spec
 
     if spec:
         model, vn = split_spec(spec)
@@ -99,12 +104,14 @@ def trust_expert(spec: str | None) -> None:
             trust_pickle(model, *([vn] if vn else []))
 
 
-def check_env_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any] | None = None
-                 ) -> tuple[Space, int | None]:
-    """The part of ``check_cell`` that imports no learner (no torch), so a bad env or horizon is
-    refused in a second: the seeds and the env (made and probed); its ``Space`` and state size.
-    A plug-in algorithm is imported first: its module may register the env it runs on."""
+def check_torch_free(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any] | None = None
+                     ) -> tuple[Space, int | None]:
+    """The part of ``check_cell`` that imports no torch, so its refusals take a second: the seeds,
+    the env (made and probed), the learner's view of it, the algorithm's name and the expert spec's
+    files (``experts.spec.check_spec``); the env's ``Space`` and state size. A plug-in algorithm
+    is imported first: its module may register the env it runs on."""
     from alice_il.algorithms import api
+    from alice_il.experts.spec import check_spec
 
     cache = {} if cache is None else cache
     if ":" in cfg.algo:
@@ -114,7 +121,44 @@ def check_env_of(cfg: RunConfig, seeds: Sequence[int] = (), cache: dict[str, Any
     task_key = json.dumps([cfg.env, kw], sort_keys=True, default=str)
     if task_key not in cache:
         cache[task_key] = check_task(cfg.env, kw)
-    return cache[task_key]  # type: ignore[no-any-return]
+    space, state_dim = cache[task_key]
+    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")
+    api.check_name(cfg.algo)
+    check_spec(cfg.expert)
+    return space, state_dim
+
+
+def bc_config(cfg: RunConfig) -> BCConfig:
+    """The run's learner settings (class, view, optimisation, validation split) as a ``BCConfig``."""
+    from alice_il.algorithms import api
+    from alice_il.algorithms.bc import BCConfig
+    from alice_il.learner_config import FitConfig, PolicyConfig
+
+    c = cfg
+    return BCConfig(
+        policy=PolicyConfig(hidden=c.hidden, head=c.head, history=c.effective_history, hide=c.hide),
+        fit=FitConfig(lr=c.lr, steps=c.steps, batch_size=c.batch_size, weight_decay=c.weight_decay, standardize=c.standardize, checkpoint=c.checkpoint),
+        val_fraction=c.val_fraction if c.val_fraction is not None else api.resolve(c.algo).val_fraction,  # its default
+    )
+
+
+def check_algorithm(cfg: RunConfig, sim_state: bool) -> tuple[Spec, Any, frozenset[str]]:
+    """The cell's algorithm, its parsed params and what it needs; refuses (before any work) bad
+    params and a simulator state the env lacks. Imports the algorithm's own module only (torch,
+    except for the baselines, bc, dagger and dart)."""
+    from alice_il.algorithms import api
+
+    spec = api.resolve(cfg.algo)
+    acfg = spec.parse(cfg.params, bc_config(cfg), where=f"params ({cfg.algo})")
+    try:
+        needs = spec.needs_of(acfg)
+    except (Exception, SystemExit) as e:  # a plug-in's needs_for failed
+        raise ConfigError(f"params ({cfg.algo}): its needs_for failed: {describe_exception(e)}") from e
+    if "sim_state" in needs and not sim_state:
+        hint = f"; {spec.no_state_hint}" if spec.no_state_hint else ""
+        raise ConfigError(f"{cfg.algo} with these params needs a simulator state, which {cfg.env} does not offer "
+                          f"(define get_sim_state()/set_sim_state() on the env){hint}")
+    return spec, acfg, needs
 
 
 def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = None,
@@ -123,13 +167,10 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
     algorithm and its params, the seeds, the env and the learner's view of it, the expert, and
     (given ``store``) that the results store is writable. ``cache`` shares env / expert checks
     between the cells of a suite."""
-    from alice_il.algorithms import api
 
     cache = {} if cache is None else cache
-    space, state_dim = check_env_of(cfg, seeds, cache)
-    check_learner(cfg.hide, cfg.hidden, cfg.effective_history, cfg.head, space, "run")  # imports the policies (torch)
-    api.resolve(cfg.algo)  # an unknown algorithm; the built-ins import torch, so after the checks that need none
-    from alice_il.experiments import runner
+    space, state_dim = check_torch_free(cfg, seeds, cache)
+    check_algorithm(cfg, sim_state=state_dim is not None)  # imports the algorithm's module: after the checks above
     from alice_il.experts import load_expert
 
     expert_key = json.dumps(["expert", cfg.env, cfg.expert])
@@ -138,7 +179,6 @@ def check_cell(cfg: RunConfig, seeds: Sequence[int] = (), store: Store | None = 
     expert = cache[expert_key]
     if expert.space.discrete != space.discrete or expert.space.n_actions != space.n_actions:
         raise ConfigError(f"run.expert {cfg.expert or 'zoo'} acts in {expert.space} but {cfg.env} needs {space}")
-    runner.check_algorithm(cfg, sim_state=state_dim is not None)  # params, and a simulator state if needed
     if cfg.dataset:  # the user's demonstrations: readable, fitting the env, enough of them
         from alice_il.data.datasets import load_dataset
 
