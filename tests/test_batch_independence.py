@@ -23,11 +23,11 @@ import pytest
 import torch
 
 from alice_il.algorithms import api
-from alice_il.algorithms.fit import STANDARDIZE
 from alice_il.experiments import runner
 from alice_il.experiments.config import RunConfig, from_dict
 from alice_il.experiments.presets import apply_preset, preset_names
 from alice_il.experiments.runner import is_timing, run_cell
+from alice_il.types import STANDARDIZE
 
 #: the run seed under test and the groups it is run in: alone, a pair (first and last), several
 SEED = 2

@@ -170,8 +170,10 @@ def test_round_budget_proportional_retrains_steps_times_episodes_over_demos(pd_e
     assert DaggerConfig().retrain_steps(10_000, 25) == 10_000
     assert DaggerConfig(round_steps=2000).retrain_steps(10_000, 25) == 2000
     steps = []
-    real = dagger.fit_policies
-    monkeypatch.setattr(dagger, "fit_policies", lambda *a, **k: steps.append(a[7].steps) or real(*a, **k))
+    from alice_il.algorithms import fit
+
+    real = fit.fit_policies  # dagger imports it where it is called (torch-free config)
+    monkeypatch.setattr(fit, "fit_policies", lambda *a, **k: steps.append(a[7].steps) or real(*a, **k))
     demos = [rollout("CartPole-v1", pd_expert, 4, seed=10 * (s + 1), max_steps=30) for s in (0, 1)]
     learner = BCConfig(policy=PolicyConfig(hidden=(8,)), fit=FitConfig(steps=40, eval_every=10))
     dagger.train(_task(demos, pd_expert, learner, [0, 1], max_steps=30),
