@@ -17,6 +17,9 @@ import os
 
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
+# the fits themselves are measured: with the cache of fits the timed bc cell (after its warm-up)
+# and alice's refit on all demonstrations would be read, not trained
+os.environ["ALICE_IL_FIT_CACHE"] = "0"
 
 import argparse
 import json
