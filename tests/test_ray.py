@@ -50,14 +50,22 @@ def _loopback(ip: str) -> bool:
     return (mapped or addr).is_loopback
 
 
+def _connections(p: Any) -> list[Any]:
+    """The inet sockets of ``p``; none once it has exited (Ray starts short-lived helpers too)."""
+    try:
+        return list(p.net_connections(kind="inet"))
+    except psutil.NoSuchProcess:
+        return []
+
+
 def _non_loopback_sockets(procs: list[Any]) -> list[str]:
     """Every socket of ``procs`` bound to, listening on or connected to a non-loopback address."""
     bad = []
     for p in procs:
-        for c in p.net_connections(kind="inet"):
+        for c in _connections(p):
             bound = c.laddr and c.laddr.port and (c.status == psutil.CONN_LISTEN or c.type == socket.SOCK_DGRAM)
             if (bound and not _loopback(c.laddr.ip)) or (c.raddr and not _loopback(c.raddr.ip)):
-                bad.append(f"{p.pid} {p.name()}: {c.laddr} -> {c.raddr or '-'} {c.status}")
+                bad.append(f"{p.pid}: {c.laddr} -> {c.raddr or '-'} {c.status}")
     return bad
 
 
@@ -75,8 +83,7 @@ def test_ray_rows_equal_local_rows(tmp_path: Path, monkeypatch: pytest.MonkeyPat
         with real_cluster(workers) as cluster:
             yield cluster
             seen["tree"] = _tree(cluster.pid)  # after the jobs ran: GCS, raylet, agents, workers
-            seen["listening"] = [c for p in seen["tree"] for c in p.net_connections(kind="inet")
-                                 if c.status == psutil.CONN_LISTEN]
+            seen["listening"] = [c for p in seen["tree"] for c in _connections(p) if c.status == psutil.CONN_LISTEN]
             seen["bad"] = _non_loopback_sockets([*seen["tree"], psutil.Process()])
             seen["address"] = cluster.address
             seen["probe"] = ray_backend.cluster_address(cluster.address)  # a real GCS passes the probe
