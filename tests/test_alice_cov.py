@@ -81,7 +81,7 @@ def test_fit_with_cov_loss_and_unit_weights_is_bc(pd_expert):
                      weights=np.ones((1, len(pool.X))), loss=cov(base(pcfg, SPACE)))
     x = pool.X[:20]
     torch.testing.assert_close(a.policies[0].outputs(x, np.zeros((20, 0))), b.policies[0].outputs(x, np.zeros((20, 0))))
-    np.testing.assert_allclose(a.best_val, b.best_val, rtol=1e-6)
+    np.testing.assert_allclose([m.info["best_val"] for m in a.members], [m.info["best_val"] for m in b.members], rtol=1e-6)
 
 
 @pytest.mark.parametrize("ratio_on", ["state", "obs"])

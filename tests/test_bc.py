@@ -75,7 +75,7 @@ def test_warm_start_is_kept_when_training_only_makes_validation_worse(pd_expert)
     pool = build_pool(demos, [0], cfg.policy.resolved(SPACE), SPACE, 0.2)
     wild = FitConfig(steps=200, eval_every=100, batch_size=32, lr=50.0)  # diverges
     res = fit_policies(pool.X, pool.Y, pool.train_idx, pool.val_idx, [0], cfg.policy, SPACE, wild, init=first, progress=False)
-    assert res.best_step[0] == 0
+    assert res.members[0].info["best_step"] == 0
     obs = np.random.default_rng(0).normal(size=(32, 4)).astype(np.float32)
     np.testing.assert_array_equal(res.policies[0].act(obs, np.zeros((32, 0)), None), first[0].act(obs, np.zeros((32, 0)), None))
 
@@ -139,8 +139,12 @@ def test_input_scaling_options(pd_expert):
     torch.testing.assert_close(raw.outputs(obs, np.zeros((8, 0))), raw.model(torch.from_numpy(obs)[None])[0])
 
 
+def _info(res, key):
+    return [m.info[key] for m in res.members]
+
+
 def test_final_checkpoint_returns_the_last_step(pd_expert):
-    """(The batched fit behind ``bc.train``, ``train_bc``, whose ``FitResult`` says which step each
+    """(The batched fit behind ``bc.train``, ``train_bc``, whose members' info says which step each
     member returned.) checkpoint="final" returns the last step's weights, which best-val returns only when the last
     validation is the best; with a diverging lr best-val keeps an early step and final does not."""
     demos = _demos(pd_expert, [0, 1])
@@ -150,12 +154,12 @@ def test_final_checkpoint_returns_the_last_step(pd_expert):
     obs = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)
     for a, b in zip(final.policies, once.policies):
         torch.testing.assert_close(a.outputs(obs, np.zeros((16, 0))), b.outputs(obs, np.zeros((16, 0))))
-    assert list(final.best_step) == [300, 300]
-    np.testing.assert_allclose(final.best_val, once.best_val, rtol=1e-6)  # the returned weights' validation loss
+    assert _info(final, "best_step") == [300, 300]
+    np.testing.assert_allclose(_info(final, "best_val"), _info(once, "best_val"), rtol=1e-6)  # the returned weights' validation loss
     wild = replace(base, fit=replace(base.fit, lr=50.0, steps=400))  # diverges after the first checks
     kept = train_bc(demos, SPACE, wild, [0, 1], progress=False)
     last = train_bc(demos, SPACE, replace(wild, fit=replace(wild.fit, checkpoint="final")), [0, 1], progress=False)
-    assert list(last.best_step) == [400, 400] and np.all(kept.best_val <= last.best_val)
+    assert _info(last, "best_step") == [400, 400] and np.all(np.array(_info(kept, "best_val")) <= _info(last, "best_val"))
 
 
 def test_fit_options_are_checked():

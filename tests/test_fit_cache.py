@@ -16,7 +16,8 @@ import torch
 
 from alice_il.algorithms import fit_cache
 from alice_il.algorithms.alice.losses import base, cov
-from alice_il.algorithms.fit import FitConfig, FitResult, fit_policies
+from alice_il.algorithms.api import TrainResult
+from alice_il.algorithms.fit import FitConfig, fit_policies
 from alice_il.envs import Space
 from alice_il.experiments import provenance
 from alice_il.experiments.config import RunConfig
@@ -40,11 +41,11 @@ def _data(space: Space = SPACE) -> dict[str, Any]:
             "pcfg": PolicyConfig(hidden=(8,)), "space": space, "fcfg": FCFG}
 
 
-def fit(kw: dict[str, Any]) -> FitResult:
+def fit(kw: dict[str, Any]) -> TrainResult:
     return fit_policies(**kw, progress=False)
 
 
-def assert_same(a: FitResult, b: FitResult) -> None:
+def assert_same(a: TrainResult, b: TrainResult) -> None:
     """The same policies (weights, normaliser, info), checkpoints and history."""
     assert len(a.policies) == len(b.policies)
     for p, q in zip(a.policies, b.policies):
@@ -53,9 +54,8 @@ def assert_same(a: FitResult, b: FitResult) -> None:
         np.testing.assert_array_equal(p.mean, q.mean)
         np.testing.assert_array_equal(p.std, q.std)
         assert p.info == q.info and p.cfg == q.cfg
-    np.testing.assert_array_equal(a.best_val, b.best_val)
-    np.testing.assert_array_equal(a.best_step, b.best_step)
-    assert a.best_step.dtype == b.best_step.dtype
+    assert [m.info for m in a.members] == [m.info for m in b.members]  # best_val, best_step: values and types
+    assert [[type(v) for v in m.info.values()] for m in a.members] == [[type(v) for v in m.info.values()] for m in b.members]
     assert a.history == b.history
 
 
@@ -71,7 +71,7 @@ def trained(kw: dict[str, Any]) -> int:
     return counted(kw)[1]
 
 
-def counted(kw: dict[str, Any]) -> tuple[FitResult, int]:
+def counted(kw: dict[str, Any]) -> tuple[TrainResult, int]:
     before = fit_cache.STATS["trained"]
     res = fit(kw)
     return res, fit_cache.STATS["trained"] - before

@@ -16,7 +16,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,9 +23,6 @@ from alice_il.algorithms.api import NoConfig, Trained, TrainInputs, TrainResult,
 from alice_il.envs import Space
 from alice_il.learner_config import FitConfig, PolicyConfig, features
 from alice_il.types import Trajectory, check_trajectories, flatten
-
-if TYPE_CHECKING:
-    from alice_il.algorithms.fit import FitResult
 
 # The fit (torch) is imported where it is called: this module and its configs import without torch,
 # so the command line checks a run's params before torch is imported (the same in dagger and dart).
@@ -90,7 +86,7 @@ def train_bc(
     *,
     progress: bool = True,
     log_dir: str | Path | None = None,
-) -> FitResult:
+) -> TrainResult:
     """One BC fit per seed, batched; ``demo_sets[i]`` are the demonstrations of ``seeds[i]``.
 
     The fit behind ``train`` that other algorithms start from (their BC start); from outside the
@@ -113,7 +109,7 @@ def train_bc(
 def train(task: TrainInputs, cfg: NoConfig) -> TrainResult:
     """Behavioral cloning on each seed's demonstrations (the run's learner settings: ``task.bc``)."""
     res = train_bc(task.demos, task.space, task.bc, task.seeds, progress=task.progress)
-    return TrainResult([Trained(p, {"best_val": float(v)}) for p, v in zip(res.policies, res.best_val)], res.history)
+    return TrainResult([Trained(m.policy, {"best_val": m.info["best_val"]}) for m in res.members], res.history)
 
 
 #: BC+H: the same algorithm with the previous action(s) in the learner's input (history >= 1).

@@ -258,7 +258,7 @@ def _round_row(r: int, seed: int, data: _Data, mix: MixturePolicy, trajs: list[T
 def _rounds(task: TrainInputs, cfg: DaggerConfig, data: list[_Data], start: list[LearnerPolicy],
             t0: float) -> tuple[list[list[LearnerPolicy]], list[dict[str, Any]]]:
     """Rounds 1 … N from the BC start: every iterate (one policy per member) and the history."""
-    from alice_il.algorithms.fit import fit_policies
+    from alice_il.algorithms.fit import fit_policies, learners
 
     pcfg, space, val_fraction = task.bc.policy.resolved(task.space), task.space, task.bc.val_fraction
     beta = cfg.schedule()
@@ -288,7 +288,7 @@ def _rounds(task: TrainInputs, cfg: DaggerConfig, data: list[_Data], start: list
         for h in history[-len(data):]:
             h.update({"time/fit_s": time.perf_counter() - t_fit, "time/total_s": time.perf_counter() - t0})
         bar.update(1)
-        return res.policies
+        return learners(res)
 
     iterates = run_iterates(start, cfg.rounds, roll_out, retrain, visit_last=cfg.select != "last")
     bar.close()
@@ -312,7 +312,7 @@ def _trained(m: int, seed: int, cfg: DaggerConfig, data: _Data, iterates: list[l
 @algorithm("dagger", config=DaggerConfig, needs={"demos", "expert"}, smoke_params={"rounds": 2, "episodes": 2}, role="reference")
 def train(task: TrainInputs, cfg: DaggerConfig) -> TrainResult:
     """DAgger from each seed's demonstrations, labelling every visited state with the seed's expert."""
-    from alice_il.algorithms.fit import fit_policies
+    from alice_il.algorithms.fit import fit_policies, learners
 
     cfg.check()
     pcfg = task.bc.policy.resolved(task.space)
@@ -322,6 +322,6 @@ def train(task: TrainInputs, cfg: DaggerConfig) -> TrainResult:
     t0 = time.perf_counter()
     start = fit_policies(*_pool(data), task.seeds, pcfg, task.space, task.bc.fit, progress=task.progress,
                          desc="dagger: bc start")
-    iterates, history = _rounds(task, cfg, data, start.policies, t0)
+    iterates, history = _rounds(task, cfg, data, learners(start), t0)
     return TrainResult([_trained(m, mem.seed, cfg, d, iterates, history)
                         for m, (mem, d) in enumerate(zip(task.members, data))], history)

@@ -99,7 +99,7 @@ def noise_for(error: float, space: Space, scale: float = 1.0) -> Noise:
 def _fit(task: TrainInputs, data: list[list[Trajectory]], desc: str) -> tuple[list[LearnerPolicy], list[list[Trajectory]]]:
     """BC on every member's data (one batched fit); returns the policies and each member's
     validation trajectories (the held-out split of this fit)."""
-    from alice_il.algorithms.fit import fit_policies
+    from alice_il.algorithms.fit import fit_policies, learners
 
     pcfg = task.bc.policy.resolved(task.space)
     pool = build_pool(data, task.seeds, pcfg, task.space, task.bc.val_fraction)
@@ -110,7 +110,7 @@ def _fit(task: TrainInputs, data: list[list[Trajectory]], desc: str) -> tuple[li
         traj_of_row = flatten(trajs).traj
         val = set(traj_of_row[pool.val_idx[m] - pool.offsets[m]].tolist())
         held.append([tr for i, tr in enumerate(trajs) if i in val] or trajs)  # no split: all (training) rows
-    return res.policies, held
+    return learners(res), held
 
 
 def _collect(task: TrainInputs, member: Member, noise: Noise, n: int, rnd: int) -> list[Trajectory]:

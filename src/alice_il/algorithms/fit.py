@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from alice_il import seeds as streams
 from alice_il.algorithms import fit_cache
+from alice_il.algorithms.api import Trained, TrainResult
 from alice_il.envs import Space
 from alice_il.learner_config import FitConfig as FitConfig  # re-exported (importable without torch)
 from alice_il.policies import (
@@ -31,14 +32,6 @@ from alice_il.policies import (
     new_policies,
     out_dim,
 )
-
-
-@dataclass
-class FitResult:
-    policies: list[LearnerPolicy]
-    best_val: np.ndarray  # (S,) best validation loss per member
-    best_step: np.ndarray  # (S,)
-    history: list[dict]  # logged metrics rows
 
 
 def _normaliser(x: np.ndarray, standardize: str = "feature") -> tuple[np.ndarray, np.ndarray]:
@@ -67,8 +60,10 @@ def fit_policies(
     progress: bool = True,
     log_dir: str | Path | None = None,
     desc: str = "fit",
-) -> FitResult:
-    """Fit S policies on rows of features ``X`` (N, F) and labels ``Y`` (N, *A).
+) -> TrainResult:
+    """Fit S policies on rows of features ``X`` (N, F) and labels ``Y`` (N, *A): one member each,
+    with ``best_val`` (its validation loss at the returned weights) and ``best_step`` in its info
+    (and in its policy's), and the fit's history rows.
 
     ``weights`` (S, N) or (N,) are per-row loss weights (ALICE-Cov); validation uses the same
     weights. ``init`` warm-starts from existing policies (their normalisation is kept).
@@ -91,17 +86,16 @@ def fit_policies(
         res = _fit(X, Y, [train_idx[m] for m in todo], [val_idx[m] for m in todo], [seeds[m] for m in todo], pcfg,
                    space, fcfg, W, None if init is None else [init[m] for m in todo], loss, progress, None, desc)
         for j, m in enumerate(todo):
-            got[m] = member = fit_cache.Member.of(res.policies[j], res.best_val[j], res.best_step[j],
-                                                  [r for r in res.history if r["member"] == j])
+            got[m] = member = fit_cache.Entry.of(res.members[j], [r for r in res.history if r["member"] == j])
             cache.put(keys[m], member)
     by_key = {k: g for k, g in zip(keys, got) if g is not None}  # a repeated key: its first member's fit
-    return FitResult(*fit_cache.assemble([by_key[k] for k in keys], pcfg, space, sizes))
+    return fit_cache.assemble([by_key[k] for k in keys], pcfg, space, sizes)
 
 
 def _fit(X: np.ndarray, Y: np.ndarray, train_idx: Sequence[np.ndarray], val_idx: Sequence[np.ndarray],
          seeds: Sequence[int], pcfg: PolicyConfig, space: Space, fcfg: FitConfig, weights: np.ndarray | None,
          init: list[LearnerPolicy] | None, loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor] | None,
-         progress: bool, log_dir: str | Path | None, desc: str) -> FitResult:
+         progress: bool, log_dir: str | Path | None, desc: str) -> TrainResult:
     """``fit_policies`` without the cache: every member trains."""
     model, mean, std = _start(X, train_idx, seeds, pcfg, space, fcfg.standardize, init)
     rows = _Rows.of(X, Y, weights, mean, std, val_idx, pcfg, space, loss)
@@ -130,7 +124,18 @@ def _fit(X: np.ndarray, Y: np.ndarray, train_idx: Sequence[np.ndarray], val_idx:
     policies = new_policies(pcfg, space, mean, std, model)
     for s, pol in enumerate(policies):
         pol.info.update({"seed": int(seeds[s]), "best_val": float(best_val[s]), "best_step": int(best_step[s]), "steps": fcfg.steps})
-    return FitResult(policies, best_val, best_step, log.history)
+    return TrainResult([_member(p) for p in policies], log.history)
+
+
+def _member(policy: LearnerPolicy) -> Trained:
+    return Trained(policy, {"best_val": policy.info["best_val"], "best_step": policy.info["best_step"]})
+
+
+def learners(res: TrainResult) -> list[LearnerPolicy]:
+    """A fit's policies, typed as the learner policies ``fit_policies`` returns."""
+    out = [m.policy for m in res.members]
+    assert all(isinstance(p, LearnerPolicy) for p in out)
+    return out  # type: ignore[return-value]
 
 
 def _check_rows(X: np.ndarray, train_idx: Sequence[np.ndarray], pcfg: PolicyConfig, space: Space) -> None:

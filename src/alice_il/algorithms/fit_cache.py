@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from alice_il.algorithms.api import Trained, TrainResult
 from alice_il.envs import Space
 from alice_il.policies import EnsembleMLP, LearnerPolicy, PolicyConfig
 from alice_il.types import ConfigError
@@ -42,8 +43,8 @@ _FORMAT = "alice-il-fit/1"
 
 
 @dataclass
-class Member:
-    """What one member of a fit returns."""
+class Entry:
+    """One member of a fit, as the cache stores it."""
 
     state: dict[str, np.ndarray]  # the model's layers, "w0", "b0", ... (``EnsembleMLP.member_state``)
     mean: np.ndarray
@@ -54,10 +55,13 @@ class Member:
     info: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def of(cls, policy: LearnerPolicy, best_val: float, best_step: int, history: list[dict[str, Any]]) -> Member:
+    def of(cls, member: Any, history: list[dict[str, Any]]) -> Entry:
+        """The entry of a fit's ``Trained`` member (its policy a ``LearnerPolicy``)."""
+        policy = member.policy
         state = {k: v.numpy() for k, v in policy.model.member_state(0).items()}
-        return cls(state, np.asarray(policy.mean), np.asarray(policy.std), float(best_val), int(best_step),
-                   [{k: v for k, v in r.items() if k != "member"} for r in history], dict(policy.info))
+        return cls(state, np.asarray(policy.mean), np.asarray(policy.std), float(member.info["best_val"]),
+                   int(member.info["best_step"]), [{k: v for k, v in r.items() if k != "member"} for r in history],
+                   dict(policy.info))
 
     def policy(self, pcfg: PolicyConfig, space: Space, sizes: list[int]) -> LearnerPolicy:
         model = EnsembleMLP.from_members([{k: torch.from_numpy(v) for k, v in self.state.items()}], sizes, pcfg.activation)
@@ -100,13 +104,13 @@ class FitCache:
     def path(self, key: str) -> Path:
         return self.root / key[:2] / f"{key}.npz"
 
-    def get(self, key: str, sizes: list[int]) -> Member | None:
+    def get(self, key: str, sizes: list[int]) -> Entry | None:
         """The entry, or None if it is absent, unreadable or not of ``sizes``."""
         try:
             with np.load(self.path(key), allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 state = {f"{p}{i}": z[f"{p}{i}"] for i in range(len(sizes) - 1) for p in "wb"}
-                member = Member(state, z["mean"], z["std"], float(z["best_val"]), int(z["best_step"]),
+                member = Entry(state, z["mean"], z["std"], float(z["best_val"]), int(z["best_step"]),
                                 meta["history"], meta["info"])
         except Exception:  # noqa: BLE001 — absent, torn, foreign or damaged: a miss, trained again
             return None
@@ -116,7 +120,7 @@ class FitCache:
         ok = ok and member.mean.shape == member.std.shape == (sizes[0],) and isinstance(member.info, dict)
         return member if ok and all(isinstance(r, dict) and "step" in r for r in member.history) else None
 
-    def put(self, key: str, member: Member) -> None:
+    def put(self, key: str, member: Entry) -> None:
         """Write the entry atomically; a full or read-only folder only costs the next fit its training."""
         meta = json.dumps({"format": _FORMAT, "history": member.history, "info": member.info})
         with contextlib.suppress(OSError, ConfigError), atomic_path(self.path(key)) as tmp, open(tmp, "wb") as f:
@@ -181,7 +185,7 @@ def using(cache: FitCache | None) -> Iterator[FitCache | None]:
         _ACTIVE.pop()
 
 
-def load(cache: FitCache, keys: list[str], sizes: list[int]) -> tuple[list[Member | None], list[int]]:
+def load(cache: FitCache, keys: list[str], sizes: list[int]) -> tuple[list[Entry | None], list[int]]:
     """Each member's entry (None for a miss) and the members to train: the first of each missing key."""
     got = [cache.get(k, sizes) for k in keys]
     first: dict[str, int] = {}
@@ -193,14 +197,14 @@ def load(cache: FitCache, keys: list[str], sizes: list[int]) -> tuple[list[Membe
     return got, sorted(first.values())
 
 
-def assemble(members: list[Member], pcfg: PolicyConfig, space: Space,
-             sizes: list[int]) -> tuple[list[LearnerPolicy], np.ndarray, np.ndarray, list[dict[str, Any]]]:
-    """The fit's policies, best validation losses and steps, and history (chunk-major, then member, as a
-    fit logs it) from its members."""
+def assemble(members: list[Entry], pcfg: PolicyConfig, space: Space,
+             sizes: list[int]) -> TrainResult:
+    """The fit's result from its members' entries: each member's policy with its best validation loss
+    and step, and the history (chunk-major, then member, as a fit logs it)."""
     n = {len(m.history) for m in members}
     if len(n) != 1:
         raise ValueError(f"the members of one fit logged {sorted(n)} history rows; a fit logs the same number for each")
     history = [{"step": m.history[c]["step"], "member": s, **m.history[c]}  # the fit's column order
                for c in range(n.pop()) for s, m in enumerate(members)]
-    return ([m.policy(pcfg, space, sizes) for m in members], np.array([m.best_val for m in members]),
-            np.array([m.best_step for m in members], dtype=np.int64), history)
+    return TrainResult([Trained(m.policy(pcfg, space, sizes), {"best_val": m.best_val, "best_step": m.best_step})
+                        for m in members], history)

@@ -52,7 +52,7 @@ from alice_il.algorithms.alice.ratio import (
     trajectory_rows,
 )
 from alice_il.algorithms.api import Trained, TrainInputs, TrainResult
-from alice_il.algorithms.fit import fit_policies
+from alice_il.algorithms.fit import fit_policies, learners
 from alice_il.density import WeightStats, weight_stats, weights
 from alice_il.density.support import coverage
 from alice_il.policies import LearnerPolicy
@@ -95,7 +95,8 @@ class CovLoss:
         pool, task = self.pool, self.task
         start = fit_policies(pool.X, pool.Y, pool.train_idx, pool.val_idx, task.seeds, self.pcfg, task.space,
                              self.cfg.bc.fit, progress=task.progress, desc="alice-cov: bc start")
-        self.starts = [start.policies[ev.member] for ev in self.evidence]
+        starts = learners(start)
+        self.starts = [starts[ev.member] for ev in self.evidence]
         return [task.seeds[ev.member] for ev in self.evidence], list(self.starts)
 
     def visit(self, i: int, run: Run, policy: LearnerPolicy, trajs: list[Trajectory]) -> dict[str, Any]:
@@ -160,7 +161,7 @@ class CovLoss:
                                self.pcfg, self.task.space, self.refit_cfg, weights=W[todo],
                                init=[policies[r] for r in todo] if self.cfg.warm_start else None, loss=self.loss,
                                progress=self.task.progress, desc=f"alice-cov: refit {i + 1}")
-            for r, p in zip(todo, fit.policies):
+            for r, p in zip(todo, learners(fit)):
                 out[r] = p
         return out
 

@@ -25,7 +25,7 @@ from alice_il.algorithms.alice.iterative import Run
 from alice_il.algorithms.alice.losses import Loss
 from alice_il.algorithms.api import TrainInputs
 from alice_il.algorithms.bc import Pool
-from alice_il.algorithms.fit import FitConfig, fit_policies
+from alice_il.algorithms.fit import FitConfig, fit_policies, learners
 from alice_il.algorithms.iterates import select_iterate
 from alice_il.density import WeightStats
 from alice_il.policies import LearnerPolicy, PolicyConfig
@@ -170,7 +170,7 @@ def refit_all(picks: list[tuple[int, int]], W_hist: list[np.ndarray], pool: Pool
                            pcfg, task.space, refit_cfg if weighted else cfg.bc.fit, weights=W,
                            loss=loss if weighted else None, progress=task.progress,
                            desc="alice-cov: refit on all demonstrations")
-        for m, p in zip(idx, fit.policies):
+        for m, p in zip(idx, learners(fit)):
             p.info.update({**chosen[m].info, "refit_all": True})
             out[m] = p
     return out

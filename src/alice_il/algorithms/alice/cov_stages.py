@@ -40,7 +40,7 @@ from alice_il.algorithms.alice.losses import base, cov
 from alice_il.algorithms.alice.ratio import ExpertRows, cov_weights, expert_rows, ratio_inputs
 from alice_il.algorithms.api import Trained, TrainInputs, TrainResult
 from alice_il.algorithms.bc import Pool
-from alice_il.algorithms.fit import fit_policies
+from alice_il.algorithms.fit import fit_policies, learners
 from alice_il.data import rollout
 from alice_il.density import weight_stats, weights
 from alice_il.policies import LearnerPolicy
@@ -73,7 +73,7 @@ class CovStages:
         task, pool = self.task, self.pool
         bc = fit_policies(pool.X, pool.Y, pool.train_idx, pool.val_idx, task.seeds, self.pcfg, task.space, self.cfg.bc.fit,
                           progress=task.progress, desc="alice-cov: bc start")
-        self.lanes = [_Lane(m, s, p) for m, (s, p) in enumerate(zip(task.seeds, bc.policies))]
+        self.lanes = [_Lane(m, s, p) for m, (s, p) in enumerate(zip(task.seeds, learners(bc)))]
         return self.horizon, self.cfg.block
 
     def stage(self, t0: int, t1: int) -> bool:
@@ -95,7 +95,7 @@ class CovStages:
                                [f.seed for f in fits], self.pcfg, task.space, self.fcfg,
                                weights=np.stack([f.weights for f in fits]), init=[f.init for f in fits], loss=self.loss,
                                progress=False)
-            fitted = dict(zip([f.key for f in fits], res.policies))
+            fitted = dict(zip([f.key for f in fits], learners(res)))
         for lane in self.lanes:
             for t in range(t0, t1):
                 lane.pis.append(fitted.get((lane.index, t), lane.last))

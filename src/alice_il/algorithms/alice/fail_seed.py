@@ -21,6 +21,7 @@ from alice_il.algorithms.alice.mmd import FeatureMap, make_feature_map
 from alice_il.algorithms.alice.nextstate import Next, OneStep, require_states
 from alice_il.algorithms.api import TrainInputs, TrainResult
 from alice_il.algorithms.bc import train_bc
+from alice_il.algorithms.fit import learners
 from alice_il.algorithms.iterates import select_iterate
 from alice_il.envs import Space, get_state
 from alice_il.policies import EnsembleMLP, LearnerPolicy, PolicyConfig, decode
@@ -159,9 +160,9 @@ def bc_start(task: TrainInputs, cfg: FailSettings, algo: str) -> tuple[list[Lear
         raise ValueError(f"{algo} needs a stochastic policy: head must be 'gaussian' for continuous actions "
                          f"(got {pcfg.head!r}); the runner sets it when head is 'auto'")
     if space.discrete:
-        return train_bc(demo_sets, space, cfg.bc, seeds, progress=progress).policies, None
+        return learners(train_bc(demo_sets, space, cfg.bc, seeds, progress=progress)), None
     det = replace(cfg.bc, policy=replace(cfg.bc.policy, head="deterministic"))
-    bc = train_bc(demo_sets, space, det, seeds, progress=progress).policies
+    bc = learners(train_bc(demo_sets, space, det, seeds, progress=progress))
     return [gaussian_head(p, trajs, pcfg) for p, trajs in zip(bc, demo_sets)], bc
 
 
