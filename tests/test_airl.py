@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from alice_il.algorithms.airl import AirlConfig, AirlReward, _AirlCallback, airl_logit, expert_transitions
+from alice_il.algorithms.airl import AirlConfig, expert_transitions
+from alice_il.algorithms.airl_nets import AirlCallback, AirlReward, airl_logit
 from alice_il.algorithms.api import Member, TrainInputs, resolve
 from alice_il.algorithms.bc import BCConfig
 from alice_il.envs import make, space_of
@@ -75,7 +76,7 @@ def test_expert_transitions_next_view_carries_the_executed_action_and_done_only_
 
 
 def test_rollout_next_view_is_the_terminal_observation_and_only_termination_is_absorbing() -> None:
-    cb = _AirlCallback(AirlReward(2, (4,), CARTPOLE, 0.99, False), (), AirlConfig(), CARTPOLE,
+    cb = AirlCallback(AirlReward(2, (4,), CARTPOLE, 0.99, False), (), AirlConfig(), CARTPOLE,
                        np.random.default_rng(0), 0, [])
     cb._on_rollout_start()
     reset_obs = np.full((3, 2), 9.0, np.float32)

@@ -12,7 +12,8 @@ import pytest
 
 from alice_il.algorithms.api import Member, TrainInputs, resolve
 from alice_il.algorithms.bc import BCConfig
-from alice_il.algorithms.gail import GailConfig, _view_env
+from alice_il.algorithms.gail import GailConfig
+from alice_il.algorithms.gail_nets import view_env
 from alice_il.data import collect_demos
 from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig
@@ -43,7 +44,7 @@ def test_view_env_drops_hidden_indices_appends_history_and_zeroes_the_reward() -
     space = space_of(make("CartPole-v1"))
     pcfg = PolicyConfig(hidden=(16,), history=1, hide=(1,)).resolved(space)
     task: Any = type("T", (), {"env_id": "CartPole-v1", "env_kwargs": {}})()
-    env = _view_env(task, pcfg, np.zeros(5, np.float32), np.ones(5, np.float32))
+    env = view_env(task, pcfg, np.zeros(5, np.float32), np.ones(5, np.float32))
     obs, _ = env.reset(seed=3)
     raw, _ = make("CartPole-v1").reset(seed=3)
     assert obs.shape == (5,)  # 3 visible observation entries + one-hot previous action
@@ -71,14 +72,14 @@ def test_rollout_vec_env_steps_as_sb3s_dummy_vec_env(env_id: str, hide: tuple[in
     through episode ends (terminal observations, Monitor's episode infos) and resets."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from alice_il.algorithms.gail import RolloutVecEnv
+    from alice_il.algorithms.gail_nets import RolloutVecEnv
 
     space = space_of(make(env_id))
     pcfg = PolicyConfig(hidden=(16,), history=history, hide=hide).resolved(space)
     task: Any = type("T", (), {"env_id": env_id, "env_kwargs": {"max_episode_steps": 7}})()
     dim = space.obs_shape[0] - len(hide) + history * space.n_actions
     mean, std = np.full(dim, 0.1, np.float32), np.full(dim, 2.0, np.float32)
-    envs = [cls([lambda: _view_env(task, pcfg, mean, std) for _ in range(3)]) for cls in (DummyVecEnv, RolloutVecEnv)]
+    envs = [cls([lambda: view_env(task, pcfg, mean, std) for _ in range(3)]) for cls in (DummyVecEnv, RolloutVecEnv)]
     for venv in envs:
         venv.seed(5)
     assert all(np.array_equal(x, y) for x, y in zip(*(venv.reset() for venv in envs)))
@@ -96,7 +97,7 @@ def test_rollout_vec_env_steps_as_sb3s_dummy_vec_env(env_id: str, hide: tuple[in
 def test_distribution_checks_are_restored() -> None:
     import torch
 
-    from alice_il.algorithms.gail import no_distribution_checks
+    from alice_il.algorithms.gail_nets import no_distribution_checks
 
     before = torch.distributions.Distribution._validate_args
     with no_distribution_checks():

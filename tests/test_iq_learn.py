@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 import torch
 
-from alice_il.algorithms import iq_learn
+from alice_il.algorithms import gail_nets
 from alice_il.algorithms.api import Member, TrainInputs, resolve
 from alice_il.algorithms.bc import BCConfig
-from alice_il.algorithms.iq_learn import IQLearnConfig, expert_transitions, iq_loss, soft_value, unit_actions
+from alice_il.algorithms.iq_learn import IQLearnConfig, expert_transitions, unit_actions
+from alice_il.algorithms.iq_learn_nets import iq_loss, soft_value
 from alice_il.data import collect_demos
 from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
@@ -90,7 +91,7 @@ def test_offline_steps_no_env_and_queries_no_expert(monkeypatch: pytest.MonkeyPa
     def no_env(*a: Any, **k: Any) -> Any:
         raise AssertionError("offline IQ-Learn stepped the env")
 
-    monkeypatch.setattr(iq_learn, "_view_env", no_env)
+    monkeypatch.setattr(gail_nets, "view_env", no_env)  # what the online collector would step
     row = run_cell(BASE, [0], progress=False)[0]
     assert row["expert_queries"] == 0 and row["env_steps"] == 0 and row["iq_mode"] == "offline"
     assert row["iq_updates"] == 40 and row["iq_wall_s"] > 0

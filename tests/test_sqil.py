@@ -13,13 +13,8 @@ from gymnasium import spaces
 
 from alice_il.algorithms.api import TrainInputs, resolve
 from alice_il.algorithms.bc import BCConfig
-from alice_il.algorithms.sqil import (
-    DemoMixBuffer,
-    SqilConfig,
-    demo_transitions,
-    soft_bellman_loss,
-    soft_value,
-)
+from alice_il.algorithms.sqil import SqilConfig, demo_transitions
+from alice_il.algorithms.sqil_nets import DemoMixBuffer, soft_bellman_loss, soft_value
 from alice_il.data import collect_demos
 from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict

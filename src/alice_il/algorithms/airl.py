@@ -31,18 +31,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import torch
-from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import Logger
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 from alice_il import seeds as streams
 from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
-from alice_il.algorithms.gail import Discriminator, GailPolicy, _view_env
+from alice_il.algorithms.gail import GailPolicy
 from alice_il.envs import Space
-from alice_il.policies import PolicyConfig, features
+from alice_il.learner_config import PolicyConfig, features
 from alice_il.types import Trajectory, check_choice, check_range, flatten, previous_actions
+
+# The torch / SB3 machinery (airl_nets.py) is imported where it is used: this module and its config
+# import without torch, so the command line checks a run's params before torch is imported.
 
 REWARDS = ("logit", "f")
 
@@ -100,115 +98,6 @@ class AirlConfig:
         check_range("disc_batch", self.disc_batch, 1, 10**6, integer=True)
 
 
-def _mlp(in_dim: int, hidden: tuple[int, ...]) -> torch.nn.Sequential:
-    sizes = (in_dim, *hidden)
-    layers: list[torch.nn.Module] = []
-    for a, b in zip(sizes, sizes[1:]):
-        layers += [torch.nn.Linear(a, b), torch.nn.Tanh()]
-    return torch.nn.Sequential(*layers, torch.nn.Linear(sizes[-1], 1))
-
-
-class AirlReward(torch.nn.Module):
-    """f(s, a, s') = g(s, a) + γ (1 − done) h(s') − h(s) on standardised views."""
-
-    def __init__(self, in_dim: int, hidden: tuple[int, ...], space: Space, gamma: float, state_only: bool) -> None:
-        super().__init__()
-        self.gamma, self.state_only = gamma, state_only
-        self.g: torch.nn.Module = _mlp(in_dim, hidden) if state_only else Discriminator(in_dim, hidden, space)
-        self.h = _mlp(in_dim, hidden)
-
-    def forward(self, x: np.ndarray, acts: np.ndarray, x2: np.ndarray, done: np.ndarray) -> torch.Tensor:
-        xt, x2t = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(x2, dtype=torch.float32)
-        g = self.g(xt)[:, 0] if self.state_only else self.g(x, acts)
-        alive = 1.0 - torch.as_tensor(done, dtype=torch.float32)
-        return g + self.gamma * alive * self.h(x2t)[:, 0] - self.h(xt)[:, 0]
-
-
-def airl_logit(f: torch.Tensor, log_pi: torch.Tensor) -> torch.Tensor:
-    """logit D = log D − log(1 − D) with D = exp f / (exp f + π): f − log π."""
-    return f - log_pi
-
-
-class _AirlCallback(BaseCallback):
-    """Records each rollout step's next view; after each rollout updates (g, h) on (expert,
-    rollout) transitions, writes AIRL's reward into the rollout buffer and recomputes returns and
-    advantages (PPO then trains on it)."""
-
-    def __init__(self, net: AirlReward, expert: tuple[np.ndarray, ...], cfg: AirlConfig, space: Space,
-                 rng: np.random.Generator, seed: int, history: list[dict[str, Any]]) -> None:
-        super().__init__()
-        self.net, self.expert, self.cfg, self.space, self.rng, self.seed, self.rows = \
-            net, expert, cfg, space, rng, seed, history
-        self.opt = torch.optim.Adam(net.parameters(), lr=cfg.disc_lr)
-        self.iteration = 0
-        self.last: dict[str, float] = {}
-        self.next_obs: list[np.ndarray] = []
-        self.term: list[np.ndarray] = []
-
-    def _on_rollout_start(self) -> None:
-        self.next_obs, self.term = [], []
-
-    def _on_step(self) -> bool:
-        new_obs, dones, infos = np.array(self.locals["new_obs"]), self.locals["dones"], self.locals["infos"]
-        term = np.zeros(len(dones), dtype=np.float32)
-        for i, done in enumerate(dones):
-            if done:  # the vec env has already reset: the step's own next view is in the info
-                new_obs[i] = infos[i]["terminal_observation"]
-                term[i] = 0.0 if infos[i].get("TimeLimit.truncated", False) else 1.0
-        self.next_obs.append(new_obs)
-        self.term.append(term)
-        return True
-
-    def _expert_log_pi(self) -> np.ndarray:
-        """log π(a* | s) of every expert pair under the current policy."""
-        x, a = self.expert[0], self.expert[1]
-        act = torch.as_tensor(a, dtype=torch.long if self.space.discrete else torch.float32)
-        with torch.no_grad():
-            _, logp, _ = self.model.policy.evaluate_actions(torch.as_tensor(x), act)  # type: ignore[attr-defined,operator]
-        return logp.numpy().astype(np.float32)
-
-    def _on_rollout_end(self) -> None:
-        buf = self.model.rollout_buffer  # type: ignore[attr-defined]
-        n = buf.buffer_size * buf.n_envs
-        pol = (buf.observations.reshape(n, -1), buf.actions.reshape(n, -1),
-               np.stack(self.next_obs).reshape(n, -1), np.stack(self.term).reshape(n),
-               buf.log_probs.reshape(n).astype(np.float32))
-        loss, acc_e, acc_p = self._update(pol, self._expert_log_pi())
-        with torch.no_grad():
-            f = self.net(*pol[:4]).numpy().astype(np.float32)
-        r = f - pol[4] if self.cfg.reward == "logit" else f
-        buf.rewards += r.reshape(buf.rewards.shape).astype(np.float32)  # on top of SB3's timeout bootstrap terms
-        buf.compute_returns_and_advantage(last_values=self.locals["values"], dones=self.locals["dones"])
-        self.iteration += 1
-        env_ret = [ep["r"] for ep in self.model.ep_info_buffer or []]
-        self.last = {"charts/env_return": float(np.mean(env_ret)) if env_ret else float("nan"),
-                     "charts/airl_reward": float(r.mean()), "losses/disc": loss,
-                     "charts/disc_expert_acc": acc_e, "charts/disc_policy_acc": acc_p}
-        self.rows.append({"iteration": self.iteration, "seed": self.seed, "time/env_steps": int(self.num_timesteps),
-                          **self.last})
-
-    def _update(self, pol: tuple[np.ndarray, ...], logp_e: np.ndarray) -> tuple[float, float, float]:
-        """``disc_steps`` BCE steps on logit D; returns the last loss and D's accuracy on the
-        expert / this rollout."""
-        exp = (*self.expert, logp_e)
-        bce = torch.nn.functional.binary_cross_entropy_with_logits
-        loss = float("nan")
-        for _ in range(self.cfg.disc_steps):
-            ie = self.rng.integers(len(exp[0]), size=self.cfg.disc_batch)
-            ip = self.rng.integers(len(pol[0]), size=self.cfg.disc_batch)
-            le = airl_logit(self.net(*(e[ie] for e in exp[:4])), torch.from_numpy(exp[4][ie]))
-            lp = airl_logit(self.net(*(p[ip] for p in pol[:4])), torch.from_numpy(pol[4][ip]))
-            total = bce(le, torch.ones_like(le)) + bce(lp, torch.zeros_like(lp))
-            self.opt.zero_grad()
-            total.backward()
-            self.opt.step()
-            loss = float(total.detach())
-        with torch.no_grad():
-            acc_e = float((airl_logit(self.net(*exp[:4]), torch.from_numpy(exp[4])) > 0).float().mean())
-            acc_p = float((airl_logit(self.net(*pol[:4]), torch.from_numpy(pol[4])) < 0).float().mean())
-        return loss, acc_e, acc_p
-
-
 def expert_transitions(demos: list[Trajectory], pcfg: PolicyConfig, space: Space
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The demonstrations as (view, expert label, next view, terminated) rows, views unstandardised;
@@ -224,6 +113,14 @@ def expert_transitions(demos: list[Trajectory], pcfg: PolicyConfig, space: Space
 
 def _train_member(task: TrainInputs, member: Member, cfg: AirlConfig) -> tuple[Trained, list[dict[str, Any]]]:
     """AIRL for one member: its demonstrations, its seeds; returns its policy and history."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from alice_il.algorithms.airl_nets import AirlCallback, AirlReward
+    from alice_il.algorithms.gail_nets import view_env
+
     t0 = time.perf_counter()
     pcfg = task.bc.policy.resolved(task.space)
     x, labels, x2, done = expert_transitions(member.demos, pcfg, task.space)
@@ -232,7 +129,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: AirlConfig) -> tuple[T
     with torch.random.fork_rng():
         torch.manual_seed(streams.torch_seed(member.seed, "airl", 1))
         net = AirlReward(x.shape[1], tuple(cfg.disc_hidden), task.space, cfg.gamma, cfg.state_only)
-    venv = DummyVecEnv([lambda: _view_env(task, pcfg, mean, std) for _ in range(cfg.n_envs)])
+    venv = DummyVecEnv([lambda: view_env(task, pcfg, mean, std) for _ in range(cfg.n_envs)])
     hidden = list(pcfg.hidden)
     model = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
                 n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
@@ -240,7 +137,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: AirlConfig) -> tuple[T
                 device="cpu", verbose=0)
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a /tmp/SB3-* folder per learn()
     rows: list[dict[str, Any]] = []
-    cb = _AirlCallback(net, expert, cfg, task.space, streams.rng(member.seed, "airl", 2), member.seed, rows)
+    cb = AirlCallback(net, expert, cfg, task.space, streams.rng(member.seed, "airl", 2), member.seed, rows)
     model.learn(total_timesteps=cfg.timesteps, callback=cb)
     venv.close()
     info = {"env_steps": int(model.num_timesteps), "airl_wall_s": time.perf_counter() - t0,

@@ -26,23 +26,24 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
-import torch
-from stable_baselines3 import PPO
-from stable_baselines3.common.logger import Logger
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 from alice_il import seeds as streams
 from alice_il.algorithms import gail
 from alice_il.algorithms.alice.nextstate import require_states
 from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
 from alice_il.envs import ActionHistory, ObservationMask, make, observe, set_state
-from alice_il.policies import PolicyConfig
+from alice_il.learner_config import PolicyConfig
 from alice_il.types import Transitions, check_range
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+# torch, SB3 and GAIL's machinery (gail_nets.py) are imported where they are used: this module and
+# its config import without torch, so the command line checks a run's params before torch is imported.
 
 
 @dataclass(frozen=True)
@@ -88,13 +89,17 @@ class ExpertReset(gym.Wrapper):
 def _reset_env(task: TrainInputs, pcfg: PolicyConfig, mean: np.ndarray, std: np.ndarray, starts: Transitions,
                prob: float, rng: np.random.Generator) -> gym.Env:
     """GAIL's view env (Monitor, mask, history, standardised, no reward) with expert resets under the view."""
+    from stable_baselines3.common.monitor import Monitor
+
+    from alice_il.algorithms.gail_nets import NoReward, Standardize
+
     base: gym.Env = Monitor(make(task.env_id, **task.env_kwargs))
     env, mask, hist = base, None, None
     if pcfg.hide:
         env = mask = ObservationMask(env, pcfg.hide)
     if pcfg.history:
         env = hist = ActionHistory(env, pcfg.history)
-    return gail._NoReward(gail._Standardize(ExpertReset(env, base, starts, prob, rng, mask, hist), mean, std))
+    return NoReward(Standardize(ExpertReset(env, base, starts, prob, rng, mask, hist), mean, std))
 
 
 def _expert_resets(venv: DummyVecEnv) -> int:
@@ -109,12 +114,19 @@ def _expert_resets(venv: DummyVecEnv) -> int:
 
 def _train_member(task: TrainInputs, member: Member, cfg: ResetIrlConfig) -> tuple[Trained, list[dict[str, Any]]]:
     """Reset-based IRL for one member: its demonstrations and their states, its seeds."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from alice_il.algorithms.gail_nets import Discriminator, GailCallback
+
     t0 = time.perf_counter()
     pcfg, tx, x, mean, std = gail.demo_view(task, member)
     expert = (((x - mean) / std).astype(np.float32), np.asarray(tx.labels))
     with torch.random.fork_rng():
         torch.manual_seed(streams.torch_seed(member.seed, "reset-irl", 1))
-        disc = gail.Discriminator(x.shape[1], tuple(cfg.disc_hidden), task.space)
+        disc = Discriminator(x.shape[1], tuple(cfg.disc_hidden), task.space)
     venv = DummyVecEnv([lambda i=i: _reset_env(task, pcfg, mean, std, tx, cfg.reset_prob,  # type: ignore[misc]
                                                streams.rng(member.seed, "reset-irl", 3, i))
                         for i in range(cfg.n_envs)])
@@ -125,7 +137,7 @@ def _train_member(task: TrainInputs, member: Member, cfg: ResetIrlConfig) -> tup
                 seed=streams.reset_seed(member.seed, "reset-irl", 0), device="cpu", verbose=0)
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a /tmp/SB3-* folder per learn()
     rows: list[dict[str, Any]] = []
-    cb = gail._GailCallback(disc, expert, cfg, streams.rng(member.seed, "reset-irl", 2), member.seed, rows)
+    cb = GailCallback(disc, expert, cfg, streams.rng(member.seed, "reset-irl", 2), member.seed, rows)
     model.learn(total_timesteps=cfg.timesteps, callback=cb)
     resets = _expert_resets(venv)
     venv.close()

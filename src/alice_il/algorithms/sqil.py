@@ -27,23 +27,23 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from stable_baselines3 import DQN, SAC
-from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import Logger
-from stable_baselines3.common.type_aliases import ReplayBufferSamples
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 from alice_il import seeds as streams
 from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
-from alice_il.algorithms.gail import GailPolicy, _view_env, demo_view
+from alice_il.algorithms.gail import GailPolicy, demo_view
 from alice_il.envs import Space
-from alice_il.policies import PolicyConfig, features
+from alice_il.learner_config import PolicyConfig, features
 from alice_il.types import Trajectory, check_range, previous_actions
+
+if TYPE_CHECKING:
+    from stable_baselines3 import DQN, SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+# The torch / SB3 machinery (sqil_nets.py) is imported where it is used: this module and its config
+# import without torch, so the command line checks a run's params before torch is imported.
 
 
 @dataclass(frozen=True)
@@ -119,102 +119,13 @@ def demo_transitions(demos: list[Trajectory], pcfg: PolicyConfig, space: Space, 
                            np.concatenate(dones).astype(np.float32))
 
 
-class DemoMixBuffer(ReplayBuffer):
-    """SB3's replay buffer of the agent's transitions whose every sample is ``batch_size // 2``
-    demonstration transitions with reward 1 followed by the rest from the agent with reward 0.
-    Demonstration rows are drawn with NumPy's global generator, as SB3 draws its own (seeded by
-    the model's seed)."""
-
-    def __init__(self, *args: Any, demo: DemoTransitions, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.demo = demo
-
-    def sample(self, batch_size: int, env: Any = None) -> ReplayBufferSamples:
-        n_demo = batch_size // 2
-        agent = super().sample(batch_size - n_demo, env=env)
-        i = np.random.randint(0, len(self.demo.obs), size=n_demo)
-        d = self.demo
-        demo = [self.to_torch(a) for a in (d.obs[i], d.acts[i].astype(self.actions.dtype), d.next_obs[i],
-                                           d.dones[i].reshape(-1, 1))]
-        ones = torch.ones((n_demo, 1), dtype=agent.rewards.dtype)
-        return ReplayBufferSamples(
-            torch.cat([demo[0], agent.observations]), torch.cat([demo[1], agent.actions]),
-            torch.cat([demo[2], agent.next_observations]), torch.cat([demo[3], agent.dones]),
-            torch.cat([ones, torch.zeros_like(agent.rewards)]))
-
-
-def soft_value(q: torch.Tensor, alpha: float) -> torch.Tensor:
-    """V(s) = α log Σ_a exp(Q(s, a) / α), the soft maximum over the last axis."""
-    return alpha * torch.logsumexp(q / alpha, dim=-1)
-
-
-def soft_bellman_loss(q: torch.Tensor, acts: torch.Tensor, rewards: torch.Tensor, dones: torch.Tensor,
-                      next_q_target: torch.Tensor, gamma: float, alpha: float) -> torch.Tensor:
-    """Mean squared soft Bellman error of Q(s, a) (q: (B, A), acts: (B, 1) int, the rest (B, 1) / (B, A))."""
-    target = rewards + gamma * (1 - dones) * soft_value(next_q_target, alpha).reshape(-1, 1)
-    return torch.nn.functional.mse_loss(torch.gather(q, 1, acts.long()), target.detach())
-
-
-class SoftDQN(DQN):
-    """SB3's DQN with the soft Bellman target and Boltzmann exploration (soft Q-learning)."""
-
-    def __init__(self, *args: Any, alpha: float, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.alpha = alpha
-        self.last_loss = float("nan")
-
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        self.policy.set_training_mode(True)
-        self._update_learning_rate(self.policy.optimizer)
-        for _ in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size)  # type: ignore[union-attr]
-            with torch.no_grad():
-                next_q = self.q_net_target(data.next_observations)
-            loss = soft_bellman_loss(self.q_net(data.observations), data.actions, data.rewards, data.dones,
-                                     next_q, self.gamma, self.alpha)
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
-            self.last_loss = float(loss.detach())
-        self._n_updates += gradient_steps
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = False) -> tuple[np.ndarray, Any]:
-        if deterministic:
-            return self.policy.predict(observation, state, episode_start, True)
-        obs, _ = self.policy.obs_to_tensor(observation)
-        with torch.no_grad():
-            p = torch.softmax(self.q_net(obs) / self.alpha, dim=-1).double().numpy()
-        u = np.random.random_sample((len(p), 1))  # NumPy's global generator, seeded by SB3
-        acts = np.minimum((np.cumsum(p / p.sum(1, keepdims=True), axis=1) < u).sum(1), p.shape[1] - 1)
-        return acts.astype(np.int64), state
-
-
-class _Log(BaseCallback):
-    """A history row every ``every`` env steps: the mean env return of the last ≤ 100 training
-    episodes (true reward, from the Monitor) and the last loss."""
-
-    def __init__(self, every: int, seed: int, rows: list[dict[str, Any]]) -> None:
-        super().__init__()
-        self.every, self.seed, self.rows = every, seed, rows
-
-    def env_return(self) -> float:
-        ret = [ep["r"] for ep in self.model.ep_info_buffer or []]
-        return float(np.mean(ret)) if ret else float("nan")
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps % self.every == 0:
-            log = self.model.logger.name_to_value
-            loss = getattr(self.model, "last_loss", log.get("train/critic_loss", float("nan")))
-            self.rows.append({"step": int(self.num_timesteps), "seed": self.seed, "time/env_steps": int(self.num_timesteps),
-                              "charts/env_return": self.env_return(), "losses/td": float(loss)})
-        return True
-
-
 def _model(task: TrainInputs, member: Member, cfg: SqilConfig, venv: DummyVecEnv, demo: DemoTransitions,
            hidden: list[int]) -> DQN | SAC:
     """The off-policy learner of one member: SoftDQN (discrete) or SAC (continuous), on the mixed buffer."""
+    from stable_baselines3 import SAC
+
+    from alice_il.algorithms.sqil_nets import DemoMixBuffer, SoftDQN
+
     common: dict[str, Any] = dict(
         learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
         batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=cfg.train_freq,
@@ -229,14 +140,20 @@ def _model(task: TrainInputs, member: Member, cfg: SqilConfig, venv: DummyVecEnv
 
 def _train_member(task: TrainInputs, member: Member, cfg: SqilConfig) -> tuple[Trained, list[dict[str, Any]]]:
     """SQIL for one member: its demonstrations, its seeds; returns its policy and history."""
+    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from alice_il.algorithms.gail_nets import view_env
+    from alice_il.algorithms.sqil_nets import Log
+
     t0 = time.perf_counter()
     pcfg, tx, x, mean, std = demo_view(task, member)
     demo = demo_transitions(member.demos, pcfg, task.space, mean, std)
-    venv = DummyVecEnv([lambda: _view_env(task, pcfg, mean, std)])
+    venv = DummyVecEnv([lambda: view_env(task, pcfg, mean, std)])
     model = _model(task, member, cfg, venv, demo, list(pcfg.hidden))
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a /tmp/SB3-* folder per learn()
     rows: list[dict[str, Any]] = []
-    cb = _Log(max(1, cfg.timesteps // 50), member.seed, rows)
+    cb = Log(max(1, cfg.timesteps // 50), member.seed, rows)
     model.learn(total_timesteps=cfg.timesteps, callback=cb)
     venv.close()
     info = {"env_steps": int(model.num_timesteps), "sqil_wall_s": time.perf_counter() - t0,
