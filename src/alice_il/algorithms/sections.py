@@ -17,7 +17,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from alice_il.stats import fmt, nanmean
+# alice_il.stats (SciPy) is imported where a section is drawn: the algorithms that register these
+# sections import this module, and their params are checked without SciPy or torch.
 
 
 class Group(Protocol):
@@ -70,6 +71,8 @@ def iterate_stats(g: Group) -> dict[str, Any] | None:
 
 def iterates(an: Analysis) -> list[str]:
     """Per iterative configuration: where its iterates went from its start, beside BC and the returned policy."""
+    from alice_il.stats import fmt, nanmean
+
     lines = []
     for scope in an.scopes():
         base = an.baseline(scope)

@@ -30,31 +30,18 @@ import numpy as np
 
 from alice_il import seeds as streams
 from alice_il.algorithms.alice.alice_cov import ForwardConfig, IterativeConfig
-from alice_il.algorithms.alice.cov import CovLoss
-from alice_il.algorithms.alice.cov_stages import CovStages
-from alice_il.algorithms.alice.forward import forward
-from alice_il.algorithms.alice.iterative import iterative
-from alice_il.algorithms.alice.ratio import (
-    CovConfig,
-    cov_weights,
-    expert_rows,
-    ratio_inputs,
-    row_losses,
-    row_outputs,
-    trajectory_rows,
-)
+from alice_il.algorithms.alice.ratio_config import CovConfig
 from alice_il.algorithms.alice.sections import candidates
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.bc import BCConfig, held_out_bc
 from alice_il.algorithms.sections import iterates
 from alice_il.data import rollout
-from alice_il.density import weights
-from alice_il.density.support import coverage
 from alice_il.metrics import action_errors
-from alice_il.policies import LearnerPolicy
-from alice_il.policies.heads import greedy
-from alice_il.policies.nonstationary import TimeIndexedPolicy
 from alice_il.types import Policy
+
+# The candidates' losses and loops, the ratio functions and the policies (torch) are imported where
+# they are used: this module and its config import without torch, so the command line checks a
+# run's params before torch is imported.
 
 #: The criterion the forward candidate and the α choice are compared by (higher wins).
 CRITERION = "coverage_t"
@@ -115,6 +102,9 @@ class AliceConfig:
 def train(task: TrainInputs, cfg: AliceConfig) -> TrainResult:
     """ALICE (recommended default): ALICE-Cov iterative, α ∈ {0, 0.5, 1} by validation, or the forward
     policy where its roll-outs are better covered; BC where uncovered; the choice refitted on all demonstrations."""
+    from alice_il.algorithms.alice.cov import CovLoss
+    from alice_il.algorithms.alice.iterative import iterative
+
     icfg = cfg.iterative()
     res = iterative(task, CovLoss(task, icfg), "alice: iterative candidates")
     res = _with_forward(task, cfg, icfg, res)
@@ -137,6 +127,9 @@ def forward_config(cfg: AliceConfig, val_fraction: float | None = None) -> Forwa
 
 def _info(policy: Policy) -> dict[str, Any]:
     """The ``info`` of one of ALICE's policies (a learner or a time-indexed policy)."""
+    from alice_il.policies import LearnerPolicy
+    from alice_il.policies.nonstationary import TimeIndexedPolicy
+
     assert isinstance(policy, (LearnerPolicy, TimeIndexedPolicy))
     return policy.info
 
@@ -150,6 +143,9 @@ def _with_forward(task: TrainInputs, cfg: AliceConfig, icfg: IterativeConfig, re
     """Train the forward candidate on every seed the coverage gate left open (a gated seed keeps its
     BC start), score it and the seed's α choice (both as fitted on the same 80%) by one procedure,
     and return the forward policy where its criterion is strictly better."""
+    from alice_il.algorithms.alice.cov_stages import CovStages
+    from alice_il.algorithms.alice.forward import forward
+
     open_ = []
     for m, tm in enumerate(res.members):
         if not tm.info["coverage_gate"]:
@@ -204,6 +200,8 @@ class _Scorer:
     mean length."""
 
     def __init__(self, task: TrainInputs, cfg: IterativeConfig) -> None:
+        from alice_il.algorithms.alice.ratio import expert_rows, ratio_inputs
+
         self.task, self.cfg = task, cfg
         self.pcfg = cfg.bc.policy.resolved(task.space)
         self.rows = r = expert_rows(task.demos, task.seeds, self.pcfg, task.space, cfg.bc.val_fraction)
@@ -212,6 +210,19 @@ class _Scorer:
 
     def score(self, m: int, policy: Policy, k: int) -> dict[str, float]:
         """Candidate ``k``'s score fields (class docstring) and the mean return of its roll-outs."""
+        from alice_il.algorithms.alice.ratio import (
+            cov_weights,
+            ratio_inputs,
+            row_losses,
+            row_outputs,
+            trajectory_rows,
+        )
+        from alice_il.density import weights
+        from alice_il.density.support import coverage
+        from alice_il.policies import LearnerPolicy
+        from alice_il.policies.heads import greedy
+        from alice_il.policies.nonstationary import TimeIndexedPolicy
+
         task, cfg, rows, pool = self.task, self.cfg, self.rows, self.rows.pool
         seed = task.seeds[m]
         trajs = rollout(task.env_id, policy, cfg.episodes, seed=streams.reset_seed(seed, "cov-score-rollout", k),

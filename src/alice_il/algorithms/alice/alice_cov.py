@@ -10,14 +10,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from alice_il.algorithms.alice.cov import CovLoss
-from alice_il.algorithms.alice.cov_stages import CovStages
-from alice_il.algorithms.alice.forward import forward
-from alice_il.algorithms.alice.iterative import iterative
-from alice_il.algorithms.alice.ratio import CovConfig
+from alice_il.algorithms.alice.ratio_config import CovConfig
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.bc import BCConfig, held_out_bc
 from alice_il.algorithms.sections import iterates
+
+# The losses and the training loops (torch) are imported where they are used: this module and its
+# configs import without torch, so the command line checks a run's params before torch is imported.
 
 SELECTIONS = ("val-weighted", "val", "return", "last")
 ALPHA_SELECTIONS = ("val-weighted", "return")
@@ -146,6 +145,11 @@ def needs(cfg: Any) -> frozenset[str]:
            val_fraction=0.2, smoke_params={"iterations": 1, "episodes": 3}, report_sections=(iterates,))
 def train(task: TrainInputs, cfg: IterativeConfig | ForwardConfig) -> TrainResult:
     """ALICE-Cov: BC reweighted by the learner/expert density ratio r̂(s)^α, never querying the expert."""
+    from alice_il.algorithms.alice.cov import CovLoss
+    from alice_il.algorithms.alice.cov_stages import CovStages
+    from alice_il.algorithms.alice.forward import forward
+    from alice_il.algorithms.alice.iterative import iterative
+
     if isinstance(cfg, ForwardConfig):
         return forward(task, CovStages(task, cfg), "alice-cov forward")
     return iterative(task, CovLoss(task, cfg), "alice-cov iterative")

@@ -10,14 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from alice_il.algorithms.alice.alice_fail import FailSettings
-from alice_il.algorithms.alice.cov_fail import CovFailLoss, CovFailSteps
-from alice_il.algorithms.alice.fail_seed import NO_STATE_HINT, run_fail, stochastic
-from alice_il.algorithms.alice.forward import forward
-from alice_il.algorithms.alice.iterative import iterative
-from alice_il.algorithms.alice.ratio import RatioConfig
+from alice_il.algorithms.alice.alice_fail import NO_STATE_HINT, FailSettings
+from alice_il.algorithms.alice.ratio_config import RatioConfig
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.sections import iterates
+
+# The losses and the training loops (torch) are imported where they are used: this module and its
+# config import without torch, so the command line checks a run's params before torch is imported.
 
 
 @dataclass(frozen=True)
@@ -43,6 +42,11 @@ class CovFAILConfig(FailSettings, RatioConfig):
 @algorithm("alice-cov-fail", config=CovFAILConfig, needs={"demos", "sim_state"}, no_state_hint=NO_STATE_HINT, smoke_params={"iterations": 1, "episodes": 3, "steps": 20}, report_sections=(iterates,))
 def train(task: TrainInputs, cfg: CovFAILConfig) -> TrainResult:
     """ALICE-Cov-FAIL (Loss 3): the ratio-weighted per-state IPM from the expert's states, from a BC start."""
+    from alice_il.algorithms.alice.cov_fail import CovFailLoss, CovFailSteps
+    from alice_il.algorithms.alice.fail_seed import run_fail, stochastic
+    from alice_il.algorithms.alice.forward import forward
+    from alice_il.algorithms.alice.iterative import iterative
+
     cfg = stochastic(task, cfg)
     if cfg.variant == "forward":
         return run_fail(task, cfg, "alice-cov-fail",

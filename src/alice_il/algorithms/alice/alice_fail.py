@@ -9,19 +9,23 @@ time step); the loss on each is ``fail.py``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from alice_il.algorithms.alice.fail import FailLoss, FailSteps
-from alice_il.algorithms.alice.fail_seed import NO_STATE_HINT, run_fail, stochastic
-from alice_il.algorithms.alice.forward import forward
-from alice_il.algorithms.alice.iterative import iterative
 from alice_il.algorithms.api import TrainInputs, TrainResult, algorithm
 from alice_il.algorithms.bc import BCConfig
 from alice_il.algorithms.sections import iterates
-from alice_il.envs import Space
+
+if TYPE_CHECKING:
+    from alice_il.envs import Space
+
+# The losses and the training loops (torch) are imported where they are used: this module and its
+# configs import without torch, so the command line checks a run's params before torch is imported.
 
 VARIANTS = ("iterative", "forward")
 ADVERSARIES = ("state", "state-action")
 FAIL_SELECTIONS = ("mmd", "mmd-guarded", "last")
+#: Said when an env without a simulator state is refused (ALICE-FAIL's and ALICE-Cov-FAIL's hint).
+NO_STATE_HINT = "bc, bc-h, dagger and alice-cov with --param ratio_on=obs run on any env"
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,11 @@ class FAILConfig(FailSettings):
 @algorithm("alice-fail", config=FAILConfig, needs={"demos", "sim_state"}, no_state_hint=NO_STATE_HINT, smoke_params={"iterations": 1, "episodes": 3, "steps": 20}, report_sections=(iterates,))
 def train(task: TrainInputs, cfg: FAILConfig) -> TrainResult:
     """ALICE-FAIL (Loss 2): match the learner's next-state distribution to the expert's, from a BC start."""
+    from alice_il.algorithms.alice.fail import FailLoss, FailSteps
+    from alice_il.algorithms.alice.fail_seed import run_fail, stochastic
+    from alice_il.algorithms.alice.forward import forward
+    from alice_il.algorithms.alice.iterative import iterative
+
     cfg = stochastic(task, cfg)
     if cfg.adversary == "state-action" and not task.space.discrete:
         raise ValueError("adversary='state-action' is implemented for discrete actions (iterative ALICE-FAIL "

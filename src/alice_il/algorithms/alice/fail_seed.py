@@ -32,9 +32,6 @@ from alice_il.types import Trajectory, flatten
 if TYPE_CHECKING:
     from alice_il.algorithms.alice.alice_fail import FailSettings
 
-#: Said when an env without a simulator state is refused.
-NO_STATE_HINT = "bc, bc-h, dagger and alice-cov with --param ratio_on=obs run on any env"
-
 #: Resamples of an iterate's roll-out episodes behind the guarded selection's test.
 BOOTSTRAP = 1000
 

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from alice_il.algorithms.sections import Analysis, Group
-from alice_il.stats import ci_text, fmt, interval
+
+# alice_il.stats (SciPy) is imported where a cell is drawn, as in algorithms/sections.py.
 
 CANDIDATE_RULES = ("coverage_t", "coverage_h")
 
@@ -34,6 +35,8 @@ def candidate_seed(r: dict[str, Any]) -> dict[str, Any] | None:
 
 def mean_of(vals: list[Any]) -> str:
     """The mean of ``vals`` formatted, or "—" when any is missing."""
+    from alice_il.stats import fmt
+
     return "—" if not vals or any(x is None for x in vals) else fmt(float(np.mean([float(x) for x in vals])))
 
 
@@ -85,6 +88,8 @@ def candidates(an: Analysis) -> list[str]:
 
 def paired_cell(d: list[float]) -> str:
     """Mean [95% CI] (k/n above 0) of paired differences; "—" without any."""
+    from alice_il.stats import ci_text, fmt, interval
+
     if not d:
         return "—"
     a = np.array(d, dtype=np.float64)
