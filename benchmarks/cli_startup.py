@@ -43,7 +43,9 @@ CASES: list[tuple[str, list[str], int]] = [
     ("bad-hide", [*CART, "--hide", "99"], 2),
     ("unknown-algo", ["run", "--env", "CartPole-v1", "--algo", "bcc"], 2),
     ("bad-param", ["run", "--env", "CartPole-v1", "--algo", "dagger", "--param", "rounds=-1"], 2),
-    ("bad-param-gail", ["run", "--env", "CartPole-v1", "--algo", "gail", "--param", "nope=1"], 2),  # its module imports torch
+    ("bad-param-gail", ["run", "--env", "CartPole-v1", "--algo", "gail", "--param", "nope=1"], 2),  # SB3-based
+    ("bad-value-gail", ["run", "--env", "CartPole-v1", "--algo", "gail", "--param", "timesteps=-1"], 2),
+    ("bad-param-alice", ["run", "--env", "CartPole-v1", "--algo", "alice", "--param", "iterations=-1"], 2),
     ("missing-expert", ["run", "--env", "Acrobot-v1", "--algo", "bc", "--expert", "/nonexistent/expert"], 2),
     ("demos-info-missing", ["demos", "info", "/nonexistent.npz"], 2),
 ]

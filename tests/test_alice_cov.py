@@ -174,6 +174,22 @@ def test_runner_adapter_params_are_strict():
         run_cell(RunConfig(**base_cfg, params={"ratio_on": "pixels"}), [0], store=None, progress=False)
 
 
+def test_the_ratio_names_checked_without_torch_are_the_estimators():
+    """``RatioConfig.check`` refuses a ratio name from ``ratio_config.RATIOS`` (no torch): those are
+    ``density.ESTIMATORS``' names, each builds with its options, and a bad name is refused with
+    ``make_estimator``'s message."""
+    from alice_il.algorithms.alice.ratio_config import RATIOS, CovConfig
+    from alice_il.density import ESTIMATORS, make_estimator
+
+    assert sorted(RATIOS) == sorted(ESTIMATORS)
+    for name in RATIOS:
+        cfg = CovConfig(ratio=name)
+        cfg.check()
+        make_estimator(name, **cfg.estimator_options(0))
+    with pytest.raises(ValueError, match="unknown ratio estimator 'kmm'; valid: logistic, mlp, rulsif"):
+        CovConfig(ratio="kmm").check()
+
+
 @pytest.mark.parametrize("variant", ["iterative", "forward"])
 def test_runner_rows_carry_ess_and_zero_expert_queries(monkeypatch, variant):
     """Through the runner ALICE-Cov gets no expert at all (it declares no need for one)."""

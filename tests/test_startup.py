@@ -2,11 +2,14 @@
 
 One subprocess runs every refusal below through ``cli.main`` in turn and reports, per refusal, its
 exit code, its message and whether torch had been imported by then; the tests read that report.
-The seconds each kind takes are measured by ``benchmarks/cli_startup.py``, not here.
+Besides the fixed kinds, every registered built-in algorithm with params (``ALGORITHMS``) is
+refused an unknown param and an out-of-range value of its first integer param. The seconds each
+kind takes are measured by ``benchmarks/cli_startup.py``, not here.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -26,13 +29,30 @@ REFUSALS: dict[str, tuple[list[str], tuple[str, ...]]] = {
     "env id": (["run", "--env", "NoSuchEnv-v0", "--algo", "bc"], ("NoSuchEnv-v0",)),
     "learner's view": ([*CART, "--hide", "99"], ("hide", "[99]", "size 4")),
     "unknown algorithm": (["run", "--env", "CartPole-v1", "--algo", "bcc"], ("'bcc'", "did you mean 'bc'", "dagger")),
-    "bad param value": (["run", "--env", "CartPole-v1", "--algo", "dagger", "--param", "rounds=-1"],
-                        ("params (dagger)", "rounds", "-1")),
-    "unknown param": (["run", "--env", "CartPole-v1", "--algo", "dart", "--param", "nope=1"], ("'nope'", "rounds")),
     "a param of bc": ([*CART, "--param", "rounds=1"], ("bc takes no params",)),
     "missing expert": ([*CART, "--expert", "/nonexistent/expert"], ("/nonexistent/expert", "card.json")),
     "missing expert zip": ([*CART, "--expert", "/nonexistent/model.zip"], ("/nonexistent/model.zip", "does not exist")),
 }
+
+
+
+def _param_refusals() -> dict[str, tuple[list[str], tuple[str, ...]]]:
+    """An unknown param and its first integer param at -1 (out of range) for every registered
+    built-in algorithm whose config has fields."""
+    api.load_builtin()
+    out: dict[str, tuple[list[str], tuple[str, ...]]] = {}
+    for name in ALGORITHMS:
+        fields = dataclasses.fields(api.REGISTRY[name].config)
+        if not fields:
+            continue
+        run = ["run", "--env", "CartPole-v1", "--algo", name, "--no-store", "--param"]
+        out[f"unknown param of {name}"] = ([*run, "nope=1"], (f"params ({name})", "'nope'", "valid keys"))
+        first_int = next(f.name for f in fields if f.type == "int")
+        out[f"bad value of {name}"] = ([*run, f"{first_int}=-1"], (f"params ({name})", first_int, "-1"))
+    return out
+
+
+REFUSALS.update(_param_refusals())
 
 _SCRIPT = """
 import contextlib, io, json, sys
