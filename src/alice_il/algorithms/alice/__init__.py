@@ -18,7 +18,9 @@ three losses, and the recommended default.
 
 **Registered algorithms** (config, one train function, the registration): ``alice_cov``,
 ``alice_fail``, ``alice_cov_fail`` and ``alice`` (the recommended default: its candidates, its
-criterion and the coverage gate).
+criterion and the coverage gate). They import no torch at module level (their params are checked
+before torch is imported): the losses and schedules are imported in ``train``, and the ratio's
+settings (``RatioConfig``, ``CovConfig``) live in ``ratio_config``.
 
 **Building blocks**: ``losses`` (per-row losses: ``base``, ``cov``), ``ratio`` (ratio inputs,
 ratio → weights), ``fail_loss`` (the FAIL objectives and payoffs), ``fail_score`` (the expert's
