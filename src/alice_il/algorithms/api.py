@@ -323,8 +323,8 @@ def check_name(name: str) -> None:
 
 def resolve(name: str) -> Spec:
     """A registered algorithm by name, or a plug-in by ``module:attr`` (the decorated function).
-    A built-in name imports only its own module (``ALGORITHMS``; bc's, dagger's and dart's
-    import no torch)."""
+    A built-in name imports only its own module (``ALGORITHMS``), which imports no torch: an
+    algorithm's torch machinery is imported when it trains."""
     check_name(name)
     if name in ALGORITHMS:
         importlib.import_module(ALGORITHMS[name])

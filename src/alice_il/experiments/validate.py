@@ -144,8 +144,8 @@ def bc_config(cfg: RunConfig) -> BCConfig:
 
 def check_algorithm(cfg: RunConfig, sim_state: bool) -> tuple[Spec, Any, frozenset[str]]:
     """The cell's algorithm, its parsed params and what it needs; refuses (before any work) bad
-    params and a simulator state the env lacks. Imports the algorithm's own module only (torch,
-    except for the baselines, bc, dagger and dart)."""
+    params and a simulator state the env lacks. Imports the algorithm's own module only (no torch
+    for a built-in algorithm; a plug-in's module imports what it imports)."""
     from alice_il.algorithms import api
 
     spec = api.resolve(cfg.algo)
