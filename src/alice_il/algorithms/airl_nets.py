@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
-from alice_il.algorithms.gail_nets import Discriminator
+from alice_il.algorithms.gail_nets import Discriminator, add_reward
 from alice_il.envs import Space
 
 if TYPE_CHECKING:
@@ -96,15 +96,7 @@ class AirlCallback(BaseCallback):
         with torch.no_grad():
             f = self.net(*pol[:4]).numpy().astype(np.float32)
         r = f - pol[4] if self.cfg.reward == "logit" else f
-        buf.rewards += r.reshape(buf.rewards.shape).astype(np.float32)  # on top of SB3's timeout bootstrap terms
-        buf.compute_returns_and_advantage(last_values=self.locals["values"], dones=self.locals["dones"])
-        self.iteration += 1
-        env_ret = [ep["r"] for ep in self.model.ep_info_buffer or []]
-        self.last = {"charts/env_return": float(np.mean(env_ret)) if env_ret else float("nan"),
-                     "charts/airl_reward": float(r.mean()), "losses/disc": loss,
-                     "charts/disc_expert_acc": acc_e, "charts/disc_policy_acc": acc_p}
-        self.rows.append({"iteration": self.iteration, "seed": self.seed, "time/env_steps": int(self.num_timesteps),
-                          **self.last})
+        add_reward(self, r, "charts/airl_reward", loss, acc_e, acc_p)
 
     def _update(self, pol: tuple[np.ndarray, ...], logp_e: np.ndarray) -> tuple[float, float, float]:
         """``disc_steps`` BCE steps on logit D; returns the last loss and D's accuracy on the

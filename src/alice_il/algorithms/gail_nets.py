@@ -133,15 +133,7 @@ class GailCallback(BaseCallback):
         with torch.no_grad():
             logit = self.disc(obs, acts).numpy().astype(np.float32)
         r = np.logaddexp(0.0, logit) if self.cfg.reward == "gail" else logit  # softplus(l) = −log(1 − σ(l))
-        buf.rewards += r.reshape(buf.rewards.shape).astype(np.float32)  # on top of SB3's timeout bootstrap terms
-        buf.compute_returns_and_advantage(last_values=self.locals["values"], dones=self.locals["dones"])
-        self.iteration += 1
-        env_ret = [ep["r"] for ep in self.model.ep_info_buffer or []]
-        self.last = {"charts/env_return": float(np.mean(env_ret)) if env_ret else float("nan"),
-                     "charts/gail_reward": float(r.mean()), "losses/disc": loss,
-                     "charts/disc_expert_acc": acc_e, "charts/disc_policy_acc": acc_p}
-        self.rows.append({"iteration": self.iteration, "seed": self.seed, "time/env_steps": int(self.num_timesteps),
-                          **self.last})
+        add_reward(self, r, "charts/gail_reward", loss, acc_e, acc_p)
 
     def _update(self, obs: np.ndarray, acts: np.ndarray) -> tuple[float, float, float]:
         """``disc_steps`` BCE steps; returns the last loss and D's accuracy on the expert / this rollout."""
@@ -161,6 +153,22 @@ class GailCallback(BaseCallback):
             acc_e = float((self.disc(xe, ae) > 0).float().mean())
             acc_p = float((self.disc(obs, acts) < 0).float().mean())
         return loss, acc_e, acc_p
+
+
+def add_reward(cb: Any, r: np.ndarray, name: str, loss: float, acc_e: float, acc_p: float) -> None:
+    """The end of an adversarial IL rollout: add the learned reward ``r`` to the callback's PPO
+    rollout buffer (on top of SB3's timeout bootstrap terms), recompute returns and advantages, and
+    log the iteration (env return, mean reward as ``name``, the discriminator's loss and accuracies)
+    to ``cb.last`` and ``cb.rows``. Shared by GAIL and AIRL."""
+    buf = cb.model.rollout_buffer
+    buf.rewards += r.reshape(buf.rewards.shape).astype(np.float32)
+    buf.compute_returns_and_advantage(last_values=cb.locals["values"], dones=cb.locals["dones"])
+    cb.iteration += 1
+    env_ret = [ep["r"] for ep in cb.model.ep_info_buffer or []]
+    cb.last = {"charts/env_return": float(np.mean(env_ret)) if env_ret else float("nan"),
+               name: float(r.mean()), "losses/disc": loss,
+               "charts/disc_expert_acc": acc_e, "charts/disc_policy_acc": acc_p}
+    cb.rows.append({"iteration": cb.iteration, "seed": cb.seed, "time/env_steps": int(cb.num_timesteps), **cb.last})
 
 
 def view_env(task: TrainInputs, pcfg: PolicyConfig, mean: np.ndarray, std: np.ndarray) -> gym.Env:

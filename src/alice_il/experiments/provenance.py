@@ -52,6 +52,7 @@ NOT_RESULT_AFFECTING = frozenset({
     "experiments/report.py",  # the report: its groups, tables, plots and statistics
     "experiments/groups.py",
     "experiments/tables.py",
+    "experiments/header.py",
     "experiments/plots.py",
     "stats.py",
     "algorithms/builtin.py",  # the list of built-in algorithm modules
@@ -115,6 +116,8 @@ def code_digest(algo: str | None = None, root: Path = PACKAGE) -> str:
     they were hashes nothing (and imports no algorithm)."""
     versions = repr((__version__, sorted(library_versions().items())))
     stats = _source_stats(root)
+    if root == PACKAGE:
+        _check_unchanged_since_import(stats)
     memo = _read_memo()
     entry = memo.get(str(root))
     if entry is not None and entry.get("stats") == stats and entry.get("versions") == versions:
@@ -145,6 +148,25 @@ def _source_stats(root: Path) -> list[list[Any]]:
         st = f.stat()
         out.append([f.relative_to(root).as_posix(), st.st_mtime_ns, st.st_size])
     return out
+
+
+def _affecting_stats(stats: list[list[Any]]) -> list[list[Any]]:
+    """The entries of ``stats`` that this process counts as result-affecting, and this module's own
+    (its rules say which files count)."""
+    return [s for s in stats if s[0] == _SELF or not _not_result_affecting(s[0])]
+
+
+def _check_unchanged_since_import(stats: list[list[Any]]) -> None:
+    """Refuse to name the code of a row once the package's result-affecting sources (or these rules)
+    differ on disk from what they were when this process imported this module: its rows would record
+    a digest of code it is not running (a file edited, added or removed while a command runs)."""
+    now = {s[0]: s[1:] for s in _affecting_stats(stats)}
+    then = {s[0]: s[1:] for s in _affecting_stats(_IMPORTED_STATS)}
+    if now != then:
+        moved = sorted(k for k in now.keys() | then.keys() if now.get(k) != then.get(k))
+        raise RuntimeError(f"alice_il's source changed on disk while this process ran ({', '.join(moved[:3])}"
+                           f"{', …' if len(moved) > 3 else ''}): a row made now would record the digest of code it "
+                           "is not running; restart the command (its finished rows are stored)")
 
 
 def _memo_path() -> Path | None:
@@ -334,3 +356,9 @@ def demos_digest(trajs: list[Trajectory]) -> str:
     from alice_il.data.datasets import demos_digest as digest
 
     return digest(trajs)
+
+
+#: This module's path in the package, and the package's source stats when it was imported
+#: (``_check_unchanged_since_import``).
+_SELF = Path(__file__).resolve().relative_to(PACKAGE).as_posix()
+_IMPORTED_STATS = _source_stats(PACKAGE)

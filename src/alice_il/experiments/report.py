@@ -48,6 +48,7 @@ from alice_il.experiments.groups import (
     show,
 )
 from alice_il.experiments.groups import algo_order as _algo_order
+from alice_il.experiments.header import what_was_run
 from alice_il.experiments.plots import curve as _curve
 from alice_il.experiments.plots import curve_keys, plot
 from alice_il.experiments.tables import (
@@ -61,7 +62,6 @@ from alice_il.experiments.tables import (
     pivot,
     plots_section,
     results,
-    what_was_run,
 )
 from alice_il.stats import (
     CI,
