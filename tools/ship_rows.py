@@ -3,7 +3,9 @@
     python tools/ship_rows.py SUITE --minutes 140            # one session's share of SUITE
     python tools/ship_rows.py SUITE --minutes 140 --ship     # and, once no row is missing, ship it
 
-A step: import ``resume/<SUITE>.rows.jsonl`` (if any) into the store of ``$ALICE_IL_DATA``; run
+A step: empty the data folder's cache of fits (a row's ``wall_s`` is then its cost in this run,
+with fits shared between this run's cells only); import ``resume/<SUITE>.rows.jsonl`` (if any) into
+the store of ``$ALICE_IL_DATA``; run
 ``alice-il bench SUITE`` in its own process group until it finishes or MINUTES pass (then the group
 is stopped: the store keeps every job that finished, since bench commits each job's rows as it
 ends); export the suite's current rows (``results --suite SUITE --current``) back to the resume
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -57,6 +60,17 @@ def _missing(suite: str, extra: list[str]) -> int | None:
     return sum(int(n) - int(k) for k, n in counts)
 
 
+def _fresh_fit_cache() -> None:
+    """Empty the data folder's cache of fits, so that a row's ``wall_s`` is what its cell costs in
+    this run of the suite: a fit another cell of the same run made is read (the suite computes it
+    once), but never one left by an earlier run of the same cells, which would make a recomputed
+    row look free."""
+    from alice_il.experiments.provenance import FIT_CACHE
+    from alice_il.utils import data_root
+
+    shutil.rmtree(data_root() / FIT_CACHE, ignore_errors=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("suite", help="a built-in suite name (e.g. regimes, regimes-confirm, regimes-mujoco) or a .toml file")
@@ -72,6 +86,7 @@ def main() -> int:
         print(f"suite {a.suite!r}: not a suite name or .toml file (alice-il bench --list)")
         return 2
     resume = ROOT / "resume" / f"{name}.rows.jsonl"
+    _fresh_fit_cache()
     if resume.exists():
         _run(["results", "--import", str(resume)])
     extra = ["--workers", str(a.workers)] if a.workers else []

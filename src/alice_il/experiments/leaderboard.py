@@ -105,7 +105,10 @@ def ranked(rows: list[dict[str, Any]]) -> list[str]:
                "has, with the runs of each resampled independently within each task (Agarwal et al., 2021). Gap closed: (method − BC) / (reference DAgger − BC) of the mean "
                "return per task, averaged over the tasks of the regime (their number in brackets). vs BC: tasks where "
                "the paired 95% interval of the return difference (same seeds and demonstrations) lies above / below 0, "
-               "of the tasks paired. The anchors (expert, random) are left out.*")
+               "of the tasks paired. Wall s per seed: the mean of its rows' `wall_s`, each seed's share of its "
+               "job's wall time in the run that made it, on the machine its rows name (`platform`), where a fit "
+               "that another cell of the same run already made is read, not trained. The anchors (expert, "
+               "random) are left out.*")
     note = plugins_note(rows)  # the plug-ins' import paths, under the table that names them
     return [caption, "", *out, *(["", *note] if note else [])]
 
