@@ -100,6 +100,7 @@ def main() -> int:
         from alice_il.experiments.shipped import release_folder
 
         target = release_folder(ROOT) / f"{name}.jsonl"
+        target.parent.mkdir(parents=True, exist_ok=True)  # the first suite of a release
         os.replace(resume, target)
         print(f"ship_rows: shipped {target}; now run tools/gen_docs.py and make release-check")
     return 0 if rc == 0 else 1

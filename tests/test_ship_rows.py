@@ -1,0 +1,78 @@
+"""tools/ship_rows.py, the script that computes the reference rows across sessions: a step exports the
+suite's rows to its resume file, a later step imports them and computes nothing again, a complete
+suite ships to the release folder, and a stale cache of fits is emptied first (a recomputed row
+records its own cost)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SUITE = '''kind = "benchmark"
+description = "BC on CartPole at a tiny budget (the ship_rows test)."
+seeds = 2
+
+[defaults]
+demos = 2
+hidden = [8]
+steps = 50
+eval_episodes = 2
+heldout = 1
+
+[[grid]]
+env = "CartPole-v1"
+algo = "bc"
+'''
+
+
+def _ship(root: Path, data: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "ALICE_IL_DATA": str(data)}
+    return subprocess.run([sys.executable, str(root / "tools" / "ship_rows.py"), str(root / "tiny.toml"), *args],
+                          cwd=root, env=env, capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture
+def checkout(tmp_path: Path) -> Path:
+    """A stand-in for the repository: the script (its folder decides where resume/ and results/ are)."""
+    (tmp_path / "tools").mkdir()
+    shutil.copy(ROOT / "tools" / "ship_rows.py", tmp_path / "tools" / "ship_rows.py")
+    (tmp_path / "resume").mkdir()
+    (tmp_path / "tiny.toml").write_text(SUITE)
+    return tmp_path
+
+
+def test_a_step_exports_resumes_and_ships(checkout: Path, tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    stale_fit = data / "cache" / "fits" / "00" / "left-by-a-stopped-job"
+    stale_fit.parent.mkdir(parents=True)
+    stale_fit.write_text("{}")
+    first = _ship(checkout, data, "--minutes", "10")
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert not stale_fit.exists()  # emptied before the step
+    resume = checkout / "resume" / "tiny.rows.jsonl"
+    rows = [json.loads(line) for line in resume.read_text().splitlines()]
+    assert len(rows) == 2 and "tiny: 0 rows missing" in first.stdout + first.stderr
+    assert not (checkout / "results").exists()  # no --ship: nothing shipped
+
+    fresh = tmp_path / "fresh-data"  # another session: the data folder is gone, the resume file is not
+    second = _ship(checkout, fresh, "--minutes", "10", "--ship")
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert "imported 2 new rows of 2" in second.stdout + second.stderr
+    shipped = next((checkout / "results").glob("v*/tiny.jsonl"))
+    assert not resume.exists()
+    keys = {json.loads(line)["key"] for line in shipped.read_text().splitlines()}
+    assert keys == {r["key"] for r in rows}  # the same rows, none recomputed
+
+
+def test_bad_minutes_are_refused_before_any_work(checkout: Path, tmp_path: Path) -> None:
+    out = _ship(checkout, tmp_path / "data", "--minutes", "0")
+    assert out.returncode == 2 and "--minutes 0.0: must be > 0" in out.stdout
+    assert not (tmp_path / "data").exists()
