@@ -342,7 +342,8 @@ def test_a_process_refuses_to_name_code_that_changed_on_disk_after_it_started(tm
                                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     """A result-affecting file removed (added, edited) after this process imported the package, or an edit of
     the rules that say which files count, makes ``code_digest`` refuse: the row would record the
-    digest of code the process is not running. A file that cannot change a row may change."""
+    digest of code the process is not running. A file that cannot change a row may change, and so
+    may another algorithm's own file."""
     monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
     digest = provenance.code_digest.__wrapped__
     imported = provenance._source_stats(provenance.PACKAGE)
@@ -350,6 +351,11 @@ def test_a_process_refuses_to_name_code_that_changed_on_disk_after_it_started(tm
     report_edited = [[p, m + (1 if p == "experiments/report.py" else 0), n] for p, m, n in imported]
     monkeypatch.setattr(provenance, "_IMPORTED_STATS", report_edited)
     assert digest("bc") == provenance.code_digest("bc")  # the report cannot change a row
+    sqil_edited = [[p, m + (1 if p == "algorithms/sqil.py" else 0), n] for p, m, n in imported]
+    monkeypatch.setattr(provenance, "_IMPORTED_STATS", sqil_edited)
+    assert digest("bc") == provenance.code_digest("bc")  # another algorithm's own file
+    with pytest.raises(RuntimeError, match=r"source changed on disk while this process ran \(algorithms/sqil.py\)"):
+        digest("sqil")
     for then, moved in [([*imported, ["algorithms/since_removed.py", 1, 1]], "algorithms/since_removed.py"),
                         ([[p, m - 1 if p == "learner_config.py" else m, n] for p, m, n in imported], "learner_config.py"),
                         ([[p, m, n + 1 if p == provenance._SELF else n] for p, m, n in imported], provenance._SELF)]:

@@ -117,7 +117,7 @@ def code_digest(algo: str | None = None, root: Path = PACKAGE) -> str:
     versions = repr((__version__, sorted(library_versions().items())))
     stats = _source_stats(root)
     if root == PACKAGE:
-        _check_unchanged_since_import(stats)
+        _check_unchanged_since_import(stats, algo)
     memo = _read_memo()
     entry = memo.get(str(root))
     if entry is not None and entry.get("stats") == stats and entry.get("versions") == versions:
@@ -156,16 +156,21 @@ def _affecting_stats(stats: list[list[Any]]) -> list[list[Any]]:
     return [s for s in stats if s[0] == _SELF or not _not_result_affecting(s[0])]
 
 
-def _check_unchanged_since_import(stats: list[list[Any]]) -> None:
-    """Refuse to name the code of a row once the package's result-affecting sources (or these rules)
-    differ on disk from what they were when this process imported this module: its rows would record
-    a digest of code it is not running (a file edited, added or removed while a command runs)."""
+def _check_unchanged_since_import(stats: list[list[Any]], algo: str | None) -> None:
+    """Refuse to name the code of a row of ``algo`` once its result-affecting sources (or these rules)
+    differ on disk from what they were when this process imported this module: the row would record
+    a digest of code the process is not running (a file edited, added or removed while a command
+    runs). Another algorithm's own files may change, and so may any file that cannot change a row."""
     now = {s[0]: s[1:] for s in _affecting_stats(stats)}
     then = {s[0]: s[1:] for s in _affecting_stats(_IMPORTED_STATS)}
-    if now != then:
-        moved = sorted(k for k in now.keys() | then.keys() if now.get(k) != then.get(k))
-        raise RuntimeError(f"alice_il's source changed on disk while this process ran ({', '.join(moved[:3])}"
-                           f"{', …' if len(moved) > 3 else ''}): a row made now would record the digest of code it "
+    moved = {k for k in now.keys() | then.keys() if now.get(k) != then.get(k)}
+    if moved and _SELF not in moved:
+        mine = {f.relative_to(PACKAGE).as_posix() for f in algorithm_sources(algo, PACKAGE)}
+        moved = {k for k in moved if k in mine or k not in now}  # a removed file always counts
+    if moved:
+        shown = sorted(moved)
+        raise RuntimeError(f"alice_il's source changed on disk while this process ran ({', '.join(shown[:3])}"
+                           f"{', …' if len(shown) > 3 else ''}): a row made now would record the digest of code it "
                            "is not running; restart the command (its finished rows are stored)")
 
 
