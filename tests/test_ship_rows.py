@@ -54,7 +54,7 @@ def test_a_step_exports_resumes_and_ships(checkout: Path, tmp_path: Path) -> Non
     stale_fit = data / "cache" / "fits" / "00" / "left-by-a-stopped-job"
     stale_fit.parent.mkdir(parents=True)
     stale_fit.write_text("{}")
-    first = _ship(checkout, data, "--minutes", "10")
+    first = _ship(checkout, data, "--minutes", "10", "--seeds-per-job", "1", "--last-start", "9")
     assert first.returncode == 0, first.stderr[-2000:]
     assert not stale_fit.exists()  # emptied before the step
     resume = checkout / "resume" / "tiny.rows.jsonl"
@@ -78,4 +78,17 @@ def test_a_step_exports_resumes_and_ships(checkout: Path, tmp_path: Path) -> Non
 def test_bad_minutes_are_refused_before_any_work(checkout: Path, tmp_path: Path) -> None:
     out = _ship(checkout, tmp_path / "data", "--minutes", "0")
     assert out.returncode == 2 and "--minutes 0.0: must be > 0" in out.stdout
+    out = _ship(checkout, tmp_path / "data", "--minutes", "10", "--last-start", "20")
+    assert out.returncode == 2 and "--last-start 20.0: must be > 0 and at most --minutes 10.0" in out.stdout
     assert not (tmp_path / "data").exists()
+
+
+def test_a_step_whose_last_start_passes_keeps_the_missing_rows_for_the_next(checkout: Path, tmp_path: Path) -> None:
+    """--last-start passed before the first job (bench exits 3): nothing is lost, the step ends
+    normally, and the next step computes the rows."""
+    data = tmp_path / "data"
+    first = _ship(checkout, data, "--minutes", "10", "--last-start", "0.0001")
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert "1 of 1 jobs not started" in first.stderr and "no row of" in first.stderr, first.stderr[-2000:]
+    second = _ship(checkout, data, "--minutes", "10")
+    assert second.returncode == 0 and "tiny: 0 rows missing" in second.stdout, second.stderr[-2000:]

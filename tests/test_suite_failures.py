@@ -344,3 +344,49 @@ def test_a_plugin_calling_os_exit_fails_its_cell_instead_of_ending_the_command(p
     suite = _suite(tmp_path, [algo, "expert"])
     assert _bench(suite, "--workers", "1") == 1
     assert sorted(r["algo"] for r in Store().rows("plugs")) == ["expert", "expert"]
+
+
+def test_start_by_starts_no_job_after_its_minutes_and_the_running_ones_are_stored(
+        plug, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """Two workers take the two plug-in jobs at once; both outlast the 9-second ``--start-by``, so
+    the third job (expert) never starts; the two started jobs finish and their rows are stored; the
+    command exits 3 and the report lists the missing cell; a plain run then computes only it."""
+    import time
+
+    until = time.monotonic() + 0.15 * 60 + 0.5  # just after bench's deadline (measured from its call)
+    monkeypatch.setenv("START_BY_UNTIL", str(until))
+    sleep = "time.sleep(max(0.0, float(os.environ['START_BY_UNTIL']) - time.monotonic()))\n    return good"
+    first, second = plug(sleep, marker="never"), plug(sleep, marker="never")
+    suite = _suite(tmp_path, [first, second, "expert"])
+    assert _bench(suite, "--workers", "2", "--start-by", "0.15") == 3
+    err = capsys.readouterr().err
+    assert "stopped: suite plugs: 1 of 3 jobs not started (--start-by 0.15 minutes passed)" in err, err
+    assert time.monotonic() >= until  # the started jobs were waited for, not stopped
+    store = Store()
+    assert sorted((r["algo"], r["seed"]) for r in store.rows("plugs")) == sorted(
+        [(first, 0), (first, 1), (second, 0), (second, 1)])
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "**Partial report** (no job started after --start-by 0.15 minutes)" in report
+    assert "- CartPole-v1 expert demos=2: 0/2 seeds" in report
+    assert _bench(suite, "--workers", "2") == 0  # the rest: the plug-ins' rows are stored, only expert runs
+    assert sorted(r["algo"] for r in store.rows("plugs")).count("expert") == 2
+    store.close()
+
+
+def test_start_by_in_this_process_and_its_refusals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """One worker runs the jobs in this process: a deadline passed before the first job starts none.
+    A bad value, or Ray, is refused in one line before any work."""
+    monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
+    suite = _suite(tmp_path, ["expert", "random"])
+    assert _bench(suite, "--workers", "1", "--start-by", "0.0001") == 3
+    assert "2 of 2 jobs not started" in capsys.readouterr().err and Store().rows() == []
+    for value, says in (("0", "--start-by must be a finite number > 0, got 0"),
+                        ("nan", "--start-by must be a finite number > 0, got nan")):
+        assert _bench(suite, "--start-by", value) == 2
+        errors = _errors(capsys.readouterr().err)
+        assert len(errors) == 1 and says in errors[0], errors
+    assert _bench(suite, "--start-by", "5", "--backend", "ray") == 2
+    errors = _errors(capsys.readouterr().err)
+    assert len(errors) == 1 and "--start-by applies to the local backend" in errors[0], errors
+    assert Store().rows() == []

@@ -14,6 +14,11 @@ Commit the resume file between sessions (resume/README.md). With ``--ship`` and 
 the rows go to ``results/v<major.minor>/SUITE.jsonl`` and the resume file is removed; then run
 ``tools/gen_docs.py`` and ``make release-check``. Rows record the machine that made them
 (``platform``); a suite is best made on one machine type (docs/reference/rows.md).
+
+``--seeds-per-job 1`` makes every job one seed (bench's flag; the rows are the same) and
+``--last-start M`` starts no job after M minutes (bench ``--start-by``), so that the jobs still
+running when ``--minutes`` pass, and lost, are few: for a suite of long jobs (MuJoCo) set it to
+``--minutes`` minus about one seed's time.
 """
 
 from __future__ import annotations
@@ -53,6 +58,9 @@ def _missing(suite: str, extra: list[str]) -> int | None:
     (``bench --report-only --full``); None when the report could not be written."""
     out = subprocess.run([*CLI, "bench", suite, "--report-only", "--full", "--quiet", *extra], cwd=ROOT,
                          capture_output=True, text=True)
+    if out.returncode == 2 and "no stored rows of suite" in out.stderr:
+        print(f"ship_rows: no row of {suite} is stored yet", file=sys.stderr)
+        return None
     if out.returncode not in (0, 1):
         print(out.stderr.strip()[-2000:], file=sys.stderr)
         return None
@@ -88,10 +96,18 @@ def main() -> int:
     ap.add_argument("suite", help="a built-in suite name (e.g. regimes, regimes-confirm, regimes-mujoco) or a .toml file")
     ap.add_argument("--minutes", type=float, default=140.0, help="stop bench after this many minutes (default 140)")
     ap.add_argument("--workers", type=int, default=None, help="bench --workers (default: one per core)")
+    ap.add_argument("--seeds-per-job", type=int, default=None, metavar="K",
+                    help="bench --seeds-per-job (e.g. 1, so that no job is longer than one seed)")
+    ap.add_argument("--last-start", type=float, default=None, metavar="MINUTES",
+                    help="bench --start-by: no job starts after this many minutes, so the jobs running at "
+                         "--minutes are few (set it --minutes minus about the longest job)")
     ap.add_argument("--ship", action="store_true", help="when no row is missing, write results/v<x.y>/SUITE.jsonl")
     a = ap.parse_args()
     if a.minutes <= 0:
         print(f"--minutes {a.minutes}: must be > 0 (the session's share of the suite, e.g. 140)")
+        return 2
+    if a.last_start is not None and not 0 < a.last_start <= a.minutes:
+        print(f"--last-start {a.last_start}: must be > 0 and at most --minutes {a.minutes} (e.g. --minutes minus the longest job)")
         return 2
     name = Path(a.suite).stem if a.suite.endswith(".toml") else a.suite
     if not re.fullmatch(r"[a-z0-9][a-z0-9-]*", name):
@@ -103,7 +119,9 @@ def main() -> int:
         _run(["results", "--import", str(resume)])
     extra = ["--workers", str(a.workers)] if a.workers else []
     t0 = time.monotonic()
-    rc = _run(["bench", a.suite, "--quiet", *extra], timeout=a.minutes * 60)
+    split = ["--seeds-per-job", str(a.seeds_per_job)] if a.seeds_per_job else []
+    last = ["--start-by", f"{a.last_start:g}"] if a.last_start else []
+    rc = _run(["bench", a.suite, "--quiet", *extra, *split, *last], timeout=a.minutes * 60)
     print(f"ship_rows: bench exited {rc} after {(time.monotonic() - t0) / 60:.1f} min", file=sys.stderr)
     _run(["results", "--suite", name, "--current", "--export", str(resume)])
     missing = _missing(a.suite, extra)
@@ -115,7 +133,7 @@ def main() -> int:
         target.parent.mkdir(parents=True, exist_ok=True)  # the first suite of a release
         _ship(resume, target, name)
         print(f"ship_rows: shipped {target}; now run tools/gen_docs.py and make release-check")
-    return 0 if rc == 0 else 1
+    return 0 if rc in (0, 3) else 1  # 3: --last-start passed, the missing rows are the next step's
 
 
 if __name__ == "__main__":

@@ -230,6 +230,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="join the benchmark: compute only this algorithm's cells (a registered name or a plug-in "
                         "module:attr, at its defaults on every setting where the suite runs bc) and report them "
                         "beside the suite's shipped reference rows; repeat for several")
+    b.add_argument("--start-by", type=float, default=None, metavar="MINUTES",
+                   help="local backend: start no job after this many minutes; the running jobs finish and are "
+                        "stored, and the command exits 3 listing the cells still missing (a run of limited "
+                        "length loses no started job; the next run computes the rest)")
     b.add_argument("--retry-failed", action="store_true",
                    help="re-run only the jobs recorded as failed (a plain run re-runs them too, with every missing row)")
     b.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -518,18 +522,20 @@ def _cmd_bench(a: argparse.Namespace) -> int:
         cells = load_suite(a.suite, overrides=overrides).cells
         for cell in cells if a.trust_pickle else []:
             trust_expert(cell.expert)
-    from alice_il.experiments.bench import SuiteFailed, run_suite
+    from alice_il.experiments.bench import SuiteFailed, SuiteStopped, run_suite
 
     store = open_store(read_only=a.report_only)  # --report-only reads rows, never writes the store
-    failed = None
+    failed, stopped = None, None
     try:
         out = run_suite(a.suite, seeds=a.seeds, seed_start=a.seed_start, out=a.out, overrides=overrides,
                         progress=not a.quiet, workers=a.workers, batch_seeds=not a.no_batch_seeds,
                         seeds_per_job=a.seeds_per_job, report_only=a.report_only, store=store, reuse_stale=a.reuse_stale, backend=a.backend,
                         address=a.address, retry_failed=a.retry_failed, cell_timeout=a.cell_timeout,
-                        only_algos=a.algo)
+                        only_algos=a.algo, start_by=a.start_by)
     except SuiteFailed as e:
         out, failed = e.out, e
+    except SuiteStopped as e:
+        out, stopped = e.out, e
     finally:
         store.close()
     from alice_il.experiments.report import summary
@@ -537,6 +543,9 @@ def _cmd_bench(a: argparse.Namespace) -> int:
     report = (out / "report.md").read_text()
     print(report if a.full else f"{summary(report)}\nFull report: {out / 'report.md'}")
     print(f"wrote {out / 'report.md'}, {out / 'results.csv'} and plots in {out}", file=sys.stderr)
+    if stopped is not None:
+        print(f"stopped: {stopped}", file=sys.stderr)
+        return 3
     if failed is None:
         return 0
     print(f"error: suite {failed.suite}: {len(failed.errors)} of {failed.jobs} jobs failed; the other rows are stored "

@@ -16,6 +16,9 @@ process, so it knows which job a process was running when it died: a job whose p
 then fails; a job running longer than ``timeout`` seconds has its process killed and fails
 ("timed out"). Every process is reaped when the run ends, however it ends. With ``workers`` = 1
 and no ``timeout`` the jobs run in this process instead (nothing to spawn, nothing to kill).
+A ``start_by`` deadline (a ``time.monotonic()`` value) stops the local backend from starting jobs
+after it: the jobs running then finish and report as usual, and ``run_jobs`` returns how many were
+never started, so a run of limited length loses no started work.
 """
 
 from __future__ import annotations
@@ -108,37 +111,47 @@ def check_backend(backend: str, address: str | None) -> None:
 
 
 def run_jobs(jobs: Sequence[Job], on_done: OnDone, *, backend: str = "local", workers: int = 1,
-             address: str | None = None, on_failed: OnFailed | None = None, timeout: float | None = None) -> None:
+             address: str | None = None, on_failed: OnFailed | None = None, timeout: float | None = None,
+             start_by: float | None = None) -> int:
     """Run ``jobs`` on ``backend``; ``on_failed`` defaults to raising the failure in the driver
-    (the other jobs are then stopped). ``timeout`` (seconds per job) is for the local backend."""
+    (the other jobs are then stopped). ``timeout`` (seconds per job) and ``start_by`` (no job starts
+    after this ``time.monotonic()`` value) are for the local backend. Returns the number of jobs
+    not started."""
     check_backend(backend, address)
     if backend == "ray" and timeout:
         raise ConfigError("--cell-timeout (cell_timeout) applies to the local backend; on Ray drop it "
                           "(--cell-timeout 0 overrides a suite's)")
+    if backend == "ray" and start_by is not None:
+        raise ConfigError("--start-by applies to the local backend (a Ray cluster is given every job at once); "
+                          "on Ray drop it")
     if not jobs:
-        return
+        return 0
     if backend == "ray":
         from alice_il.experiments.ray_backend import run_ray
 
         run_ray(jobs, _split(on_done, on_failed or _raise), address=address, workers=workers)
-    else:
-        run_local(jobs, on_done, workers, timeout=timeout, on_failed=on_failed)
+        return 0
+    return run_local(jobs, on_done, workers, timeout=timeout, on_failed=on_failed, start_by=start_by)
 
 
 def run_local(jobs: Sequence[Job], on_done: OnDone, workers: int, *, timeout: float | None = None,
-              on_failed: OnFailed | None = None) -> None:
+              on_failed: OnFailed | None = None, start_by: float | None = None) -> int:
     """In this process (``workers`` = 1, no ``timeout``) or in spawned worker processes (see the
-    module docstring)."""
+    module docstring); the number of jobs not started because ``start_by`` had passed."""
     fail = on_failed or _raise
     done = _split(on_done, fail)
     if workers <= 1 and not timeout and not any(runs_user_code(j.cell) for j in jobs):
         set_torch_threads()  # the work, in this process, with a worker's threads
         for i, job in enumerate(jobs):
+            if start_by is not None and time.monotonic() >= start_by:
+                return len(jobs) - i
             done(i, compute(job))
-        return
+        return 0
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    _Pool(jobs, done, fail, max(1, workers), timeout or None).run()
+    pool = _Pool(jobs, done, fail, max(1, workers), timeout or None, start_by)
+    pool.run()
+    return len(pool.todo)
 
 
 def runs_user_code(cell: RunConfig) -> bool:
@@ -201,8 +214,9 @@ class _Pool:
     """Up to ``workers`` worker processes, each running one job at a time (see the module docstring)."""
 
     def __init__(self, jobs: Sequence[Job], on_done: OnDone, on_failed: OnFailed, workers: int,
-                 timeout: float | None) -> None:
+                 timeout: float | None, start_by: float | None = None) -> None:
         self.jobs, self.on_done, self.on_failed, self.timeout = jobs, on_done, on_failed, timeout
+        self.start_by = start_by
         self.workers = min(workers, len(jobs))
         self.todo = deque(range(len(jobs)))
         self.tries = [0] * len(jobs)
@@ -211,7 +225,7 @@ class _Pool:
 
     def run(self) -> None:
         try:
-            while self.todo or self._busy():
+            while (self.todo and not self._closed()) or self._busy():
                 self._assign()
                 busy = self._busy()
                 wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=self._until_deadline(busy))
@@ -225,8 +239,12 @@ class _Pool:
     def _busy(self) -> list[_Worker]:
         return [w for w in self.pool if w.job is not None]
 
+    def _closed(self) -> bool:
+        """Whether the ``start_by`` deadline has passed: no job starts any more."""
+        return self.start_by is not None and time.monotonic() >= self.start_by
+
     def _assign(self) -> None:
-        while self.todo:
+        while self.todo and not self._closed():
             w = next((w for w in self.pool if w.job is None), None)
             if w is None:
                 if len(self.pool) >= self.workers:

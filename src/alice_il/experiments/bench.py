@@ -45,6 +45,7 @@ def run_suite(
     retry_failed: bool = False,
     cell_timeout: float | None = None,
     only_algos: list[str] | None = None,
+    start_by: float | None = None,
 ) -> Path:
     """Run (or resume) a suite and write ``report.md``, ``results.csv`` and plots into ``out``.
 
@@ -76,8 +77,19 @@ def run_suite(
     ``scaling`` is not a grid of cells but the exact toy-MDP experiment (``alice_il.science.scaling``).
     ``only_algos`` (``--algo``, joining the benchmark) computes only those algorithms' cells and
     reports them beside the suite's shipped reference rows (``join_cells``, ``experiments.shipped``).
+    ``start_by`` (minutes, local backend) starts no job after that many minutes from the call: the
+    jobs running then finish and are stored, the report lists the cells still missing, and
+    ``SuiteStopped`` is raised at the end (a run of limited length, e.g. one session's share of a
+    long suite, then loses no started job).
     """
+    called = time.monotonic()
     check_backend(backend, address)
+    if start_by is not None:
+        if backend == "ray":
+            raise ConfigError("--start-by applies to the local backend (a Ray cluster is given every job at once); "
+                              "on Ray drop it")
+        check_range("--start-by", start_by, 0, None, lo_open=True,
+                    fix="the minutes after which no job starts, e.g. 100 for a 140-minute session")
     # a bad or unreachable cluster address fails here, before any work
     remote = backend == "ray" and not report_only and cluster_address(address) is not None
     if name == SCALING:
@@ -123,7 +135,7 @@ def run_suite(
                               f"run `alice-il bench {suite.name}` first (or add --reuse-stale for rows of other code)")
         recorded = store.failures(suite.name)
         lines = {recorded[k] for pc in plan for s, k in pc.keys.items() if k in recorded and s not in pc.rows}
-        return _write_report(suite, plan, out_dir, partial=True, failed=[CellFailed(*f) for f in sorted(lines)])
+        return _write_report(suite, plan, out_dir, partial="written with `--report-only`", failed=[CellFailed(*f) for f in sorted(lines)])
     # workers of a remote cluster cannot write into this machine's folders: only local jobs log
     log_root = None if remote else str(out_dir / "logs")
     failed_before = set(store.failures(suite.name)) if retry_failed else None
@@ -157,17 +169,21 @@ def run_suite(
             bar.write(f"failed: {error.line}", file=sys.stderr)
         bar.update(1)
 
+    deadline = None if start_by is None else called + 60 * start_by
     try:
-        run_jobs(mine, on_done, backend=backend, workers=n_workers, address=address, on_failed=on_failed,
-                 timeout=timeout)
+        not_started = run_jobs(mine, on_done, backend=backend, workers=n_workers, address=address,
+                               on_failed=on_failed, timeout=timeout, start_by=deadline)
     finally:
         stop_heartbeat()
         store.release([by_cell[id(j.cell)].job_id(j.seeds) for j in mine])
     failed += _await_others(store, theirs, by_cell, suite.name, bar)
     bar.close()
-    out_dir = _write_report(suite, plan, out_dir, wall_s=time.perf_counter() - t0, failed=failed)
+    out_dir = _write_report(suite, plan, out_dir, wall_s=time.perf_counter() - t0, failed=failed,
+                            partial=f"no job started after --start-by {start_by:g} minutes" if not_started else None)
     if failed:
         raise SuiteFailed(suite.name, out_dir, [f.line for f in failed], len(jobs))
+    if not_started:
+        raise SuiteStopped(suite.name, out_dir, not_started, len(jobs), start_by or 0.0)
     return out_dir
 
 
@@ -236,6 +252,19 @@ class SuiteFailed(Exception):
     def __str__(self) -> str:
         return (f"suite {self.suite}: {len(self.errors)} of {self.jobs} jobs failed (the others' rows are stored; "
                 f"`alice-il bench {self.suite} --retry-failed` re-runs the failed ones): " + "; ".join(self.errors))
+
+
+class SuiteStopped(Exception):
+    """``start_by`` passed before every job started; the finished jobs' rows are stored and the
+    report (listing the missing cells) is written. ``out``: the report folder."""
+
+    def __init__(self, suite: str, out: Path, not_started: int, jobs: int, minutes: float) -> None:
+        super().__init__(suite, out, not_started, jobs, minutes)
+        self.suite, self.out, self.not_started, self.jobs, self.minutes = suite, out, not_started, jobs, minutes
+
+    def __str__(self) -> str:
+        return (f"suite {self.suite}: {self.not_started} of {self.jobs} jobs not started (--start-by {self.minutes:g} "
+                f"minutes passed); the finished jobs' rows are stored, and `alice-il bench {self.suite}` computes the rest")
 
 
 def _store_rows(store: Store, job: Job, pc: _Cell, rows: list[dict[str, Any]], suite: str) -> None:
@@ -393,7 +422,7 @@ def _await_others(store: Store, theirs: list[Job], by_cell: dict[int, _Cell], su
     return failed
 
 
-def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: bool = False,
+def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: str | None = None,
                   wall_s: float | None = None, failed: list[CellFailed] | None = None) -> Path:
     from alice_il.experiments.report import markdown, plot, write_csv
     from alice_il.experiments.runner import cell_label
@@ -412,7 +441,7 @@ def _write_report(suite: Any, plan: list[_Cell], out_dir: Path, *, partial: bool
         desc += (f"\n\n**{len(stale)} of {len(rows)} rows are stale** (reused with `--reuse-stale` from other code or "
                  f"another expert: code {', '.join(digests)}; this code is {', '.join(now)}).")
     if partial and missing:
-        desc += "\n\n**Partial report** (written with `--report-only`): cells not yet run or incomplete:\n\n" + "\n".join(missing)
+        desc += f"\n\n**Partial report** ({partial}): cells not yet run or incomplete:\n\n" + "\n".join(missing)
     if failed:
         desc += (f"\n\n**{len(failed)} jobs failed**, so their rows are missing (`alice-il bench {suite.name} "
                  "--retry-failed` re-runs them; tracebacks in `failures.txt`):\n\n"
