@@ -5,8 +5,9 @@ from fresh data folders — once with ``--backend local --workers W`` and once w
 ray`` on a local Ray started on loopback with W CPUs — and prints the scaling efficiency
 (local wall / Ray wall, Ray's start-up excluded and included) and Ray's overhead per job
 (the extra wall time per job, times the workers), with its ratio to the 1 s target. Then it runs
-the suite on Ray again split into one job per seed (``--seeds-per-job 1``, fresh data folder) and
-prints the same figures for those jobs. The rows of all three runs are checked to be identical. With ``--extrapolate SUITE`` it also estimates the wall time
+the suite split into one job per seed (``--seeds-per-job 1``, fresh data folders) on both
+backends and prints the same figures for those jobs (Ray against the local pool, both split). No
+fit is cached (``ALICE_IL_FIT_CACHE=0``), so every run trains what it times. The rows of all three runs are checked to be identical. With ``--extrapolate SUITE`` it also estimates the wall time
 of SUITE on a cluster of ``--cpus`` CPUs from that suite's job times (read from the results
 store, i.e. a finished ``alice-il bench SUITE``): makespan ≈ max(longest job, Σ jobs / cpus)
 plus the measured per-job overhead, a lower bound that assumes perfect packing.
@@ -88,11 +89,15 @@ def main() -> None:
     a = ap.parse_args()
     from alice_il.experiments.ray_backend import local_cluster
 
+    # No cache of fits: the Ray workers keep the data folder they started with, so the split run's
+    # workers would read the first Ray run's fits and time cache reads, not training.
+    os.environ["ALICE_IL_FIT_CACHE"] = "0"
     data_before = os.environ.get("ALICE_IL_DATA")
     root = Path(tempfile.mkdtemp(prefix="ray-scaling-"))
     suite = root / "scaling.toml"
     suite.write_text(suite_text(a.jobs))
     local_wall, local_rows = timed_suite(suite, root, "local", a.workers)
+    local_split_wall, local_split_rows = timed_suite(suite, root, "local", a.workers, seeds_per_job=1)
     os.environ["ALICE_IL_DATA"] = str(root / "ray")  # the cluster's workers inherit it
     t = time.perf_counter()
     with local_cluster(a.workers):  # the bench path's loopback cluster, started here to time its start-up
@@ -101,16 +106,17 @@ def main() -> None:
         split_wall, split_rows = timed_suite(suite, root, "ray", a.workers, seeds_per_job=1)
     overhead = max(0.0, ray_wall - local_wall) * a.workers / a.jobs
     split_jobs = a.jobs * SEEDS
-    split_overhead = max(0.0, split_wall - local_wall) * a.workers / split_jobs
+    split_overhead = max(0.0, split_wall - local_split_wall) * a.workers / split_jobs
     res: dict[str, Any] = {
         "jobs": a.jobs, "workers": a.workers, "local_wall_s": round(local_wall, 2), "ray_wall_s": round(ray_wall, 2),
         "ray_startup_s": round(startup, 2), "efficiency": round(local_wall / ray_wall, 3),
         "efficiency_with_startup": round(local_wall / (ray_wall + startup), 3),
         "overhead_per_job_s": round(overhead, 3), "overhead_target_ratio": round(overhead / OVERHEAD_TARGET_S, 3),
-        "split": {"seeds_per_job": 1, "jobs": split_jobs, "ray_wall_s": round(split_wall, 2),
-                  "efficiency": round(local_wall / split_wall, 3), "overhead_per_job_s": round(split_overhead, 3),
+        "split": {"seeds_per_job": 1, "jobs": split_jobs, "local_wall_s": round(local_split_wall, 2),
+                  "ray_wall_s": round(split_wall, 2), "efficiency": round(local_split_wall / split_wall, 3), "overhead_per_job_s": round(split_overhead, 3),
                   "overhead_target_ratio": round(split_overhead / OVERHEAD_TARGET_S, 3)},
-        "rows_identical": _results(local_rows) == _results(ray_rows) == _results(split_rows),
+        "rows_identical": (_results(local_rows) == _results(ray_rows) == _results(split_rows)
+                           == _results(local_split_rows)),
     }
     if data_before is not None:
         os.environ["ALICE_IL_DATA"] = data_before
