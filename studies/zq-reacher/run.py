@@ -1,0 +1,36 @@
+"""The zero-query algorithms at their defaults on Reacher-v5, the `easy-mujoco` protocol (no store).
+
+    python studies/zq-reacher/run.py iq-learn -- 0 1
+
+`easy-mujoco`'s Reacher-v5 cell (its shipped PPO expert, 25 demonstrations, ReLU MLP (512, 512),
+Adam lr 1e-3, batch 256) with ``algo`` replaced, 20 evaluation episodes. Prints one JSON line per
+seed: return, the expert's and random's, normalised score, env steps, wall time, code digest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+
+from alice_il.experiments.runner import run_cell
+from alice_il.experiments.suites import load_suite
+from alice_il.utils import set_torch_threads
+
+
+def main(algo: str, seeds: list[int]) -> None:
+    set_torch_threads()  # one torch thread, as in bench's workers
+    cells = [c for c in load_suite("easy-mujoco").cells if c.algo == "bc" and c.env == "Reacher-v5"]
+    assert len(cells) == 1, cells
+    cfg = dataclasses.replace(cells[0], algo=algo, eval_episodes=20)
+    for s in seeds:
+        row = run_cell(cfg, [s], store=None, progress=False)[0]
+        print(json.dumps({"algo": algo, "seed": s, "return": row["return_mean"], "expert": row["expert_return_mean"],
+                          "random": row["random_return_mean"], "score": row["normalized_score"],
+                          "env_steps": row.get("env_steps"), "expert_queries": row["expert_queries"],
+                          "wall_s": round(row["wall_s"], 1), "code_digest": row["code_digest"]}), flush=True)
+
+
+if __name__ == "__main__":
+    i = sys.argv.index("--")
+    main(sys.argv[1], [int(a) for a in sys.argv[i + 1:]])
