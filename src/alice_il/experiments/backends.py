@@ -110,6 +110,13 @@ def check_backend(backend: str, address: str | None) -> None:
                           f"to run on this machine's {backend} workers")
 
 
+def check_start_by(backend: str, start_by: float | None) -> None:
+    """``--start-by`` is for the local backend: a Ray cluster is given every job at once."""
+    if backend == "ray" and start_by is not None:
+        raise ConfigError("--start-by applies to the local backend (a Ray cluster is given every job at once); "
+                          "on Ray drop it")
+
+
 def run_jobs(jobs: Sequence[Job], on_done: OnDone, *, backend: str = "local", workers: int = 1,
              address: str | None = None, on_failed: OnFailed | None = None, timeout: float | None = None,
              start_by: float | None = None) -> int:
@@ -121,9 +128,7 @@ def run_jobs(jobs: Sequence[Job], on_done: OnDone, *, backend: str = "local", wo
     if backend == "ray" and timeout:
         raise ConfigError("--cell-timeout (cell_timeout) applies to the local backend; on Ray drop it "
                           "(--cell-timeout 0 overrides a suite's)")
-    if backend == "ray" and start_by is not None:
-        raise ConfigError("--start-by applies to the local backend (a Ray cluster is given every job at once); "
-                          "on Ray drop it")
+    check_start_by(backend, start_by)
     if not jobs:
         return 0
     if backend == "ray":

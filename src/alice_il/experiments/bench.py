@@ -12,7 +12,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from alice_il.experiments.backends import Job, check_backend, compute, failure_of, run_jobs
+from alice_il.experiments.backends import Job, check_backend, check_start_by, compute, failure_of, run_jobs
 from alice_il.experiments.config import CellFailed, ConfigError, RunConfig, check_range, from_dict, to_dict
 from alice_il.experiments.provenance import code_digest
 from alice_il.experiments.ray_backend import cluster_address
@@ -84,10 +84,8 @@ def run_suite(
     """
     called = time.monotonic()
     check_backend(backend, address)
+    check_start_by(backend, start_by)
     if start_by is not None:
-        if backend == "ray":
-            raise ConfigError("--start-by applies to the local backend (a Ray cluster is given every job at once); "
-                              "on Ray drop it")
         check_range("--start-by", start_by, 0, None, lo_open=True,
                     fix="the minutes after which no job starts, e.g. 100 for a 140-minute session")
     # a bad or unreachable cluster address fails here, before any work
