@@ -103,3 +103,16 @@ def test_the_zero_query_section_names_the_best_method_per_goldilocks_task_or_say
     assert answers and all(a.startswith("none closes") for a in answers)  # said plainly where none does
     easy = [{**r, "preset": "cartpole/easy", "config": {**r["config"], "preset": "cartpole/easy"}} for r in rows]
     assert zero_query(easy) == []  # the question is asked of the Goldilocks regime only
+
+
+def test_the_zero_query_section_leaves_bc_h_out() -> None:
+    """BC+H is BC on a view with history, not a zero-query method: above BC, it is still not named."""
+    from alice_il.experiments.leaderboard import zero_query
+
+    rows = [r for r in _rows() if r["algo"] != "mine:algo"]
+    for r in [r for r in rows if r["algo"] == "dagger"]:
+        rows.append({**r, "algo": "bc-h", "expert_queries": 0, "config": {**r["config"], "algo": "bc-h"}})
+    assert zero_query(rows) == []
+    rows += [{**r, "algo": "mine:algo", "config": {**r["config"], "algo": "mine:algo"}} for r in rows if r["algo"] == "bc"]
+    table = [line.split(" | ") for line in zero_query(rows) if line.startswith("| ") and "Goldilocks task" not in line]
+    assert table and all(cells[1] == "`mine:algo`" and cells[4] == "1" for cells in table)

@@ -24,6 +24,12 @@ def test_the_studies_folder_is_there():
     assert len(FOLDERS) >= 20 and (STUDIES / "README.md").is_file()
 
 
+def test_the_index_lists_every_study():
+    index = (STUDIES / "README.md").read_text()
+    missing = [f.name for f in FOLDERS if f"[{f.name}]({f.name}/README.md)" not in index]
+    assert not missing, f"studies/README.md: add a row for {missing}"
+
+
 @pytest.mark.parametrize("folder", [f for f in FOLDERS if (f / "suite.toml").exists()], ids=lambda f: f.name)
 def test_every_study_loads_and_validates(folder):
     suite_file = folder / "suite.toml"

@@ -46,6 +46,16 @@ def role(algo: str) -> str:
     return spec.role if spec is not None else ""
 
 
+def is_baseline_variant(algo: str) -> bool:
+    """Whether ``algo`` trains as the baseline does, under its own name or another (``bc-h`` is BC's
+    train function on a view with history): not a method of its own in the zero-query question."""
+    from alice_il.algorithms import api
+
+    api.load_builtin()
+    spec = api.REGISTRY.get(algo)
+    return spec is not None and any(spec.train is s.train for s in api.REGISTRY.values() if s.role == "baseline")
+
+
 def is_anchor(algo: str) -> bool:
     """Whether ``algo`` is a normalisation anchor (the expert, random): not a contender, and blind to history."""
     return role(algo) in ANCHOR_ROLES

@@ -28,6 +28,7 @@ from alice_il.experiments.groups import (
     Group,
     algo_name,
     is_anchor,
+    is_baseline_variant,
     plugins_note,
     role,
     seeds_text,
@@ -137,7 +138,8 @@ def zero_query(rows: list[dict[str, Any]]) -> list[str]:
         gaps = []
         for g in scope:
             queries = g.vals("expert_queries")
-            if is_anchor(g.algo) or role(g.algo) in ("baseline", "reference") or not len(queries) or np.nanmax(queries) > 0:
+            if (is_anchor(g.algo) or is_baseline_variant(g.algo) or role(g.algo) == "reference" or not len(queries)
+                    or np.nanmax(queries) > 0):
                 continue
             gc = stats.gap_closed(g.by_seed("return_mean"), base.by_seed("return_mean"), ref.by_seed("return_mean"))
             if gc is not None and np.isfinite(gc["value"]):
