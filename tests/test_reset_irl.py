@@ -1,10 +1,11 @@
 """Reset-based IRL: episodes start from demonstration states (their time, their view with its
 history) at the configured rate, the env's own reset otherwise; it refuses demonstrations or envs
-without simulator states; no expert queries; slow: it reaches the expert on cartpole/easy and
-learns hopper/easy (short of the expert at the default budget)."""
+without simulator states; no expert queries; slow: it reaches the expert on cartpole/easy and, at
+300k env steps, on Reacher-v5, and learns hopper/easy (short of the expert at the default budget)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -18,6 +19,7 @@ from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
 from alice_il.experiments.presets import apply_preset
 from alice_il.experiments.runner import run_cell
+from alice_il.experiments.suites import load_suite
 from alice_il.policies import PolicyConfig, features
 from alice_il.types import DataError, flatten
 
@@ -90,6 +92,19 @@ def test_reset_irl_reaches_the_expert_on_cartpole_easy() -> None:
     rows = run_cell(_preset("cartpole/easy", eval_episodes=20), [0, 1], progress=False)
     assert min(r["return_mean"] for r in rows) >= 475
     assert all(r["expert_queries"] == 0 for r in rows)
+
+
+@pytest.mark.slow
+def test_reset_irl_reaches_the_expert_on_reacher_at_300k_env_steps() -> None:
+    """`easy-mujoco`'s Reacher-v5 cell (25 demonstrations, MLP (512, 512)) at a stated budget of
+    300k env steps (the default, 100k, reaches a score of 0.82), calibration seed 0, 20 evaluation
+    episodes: measured −6.00 against the expert's −3.75 (random −42.9), a normalised score of 0.94,
+    in about 5.5 CPU minutes (studies/zq-reacher)."""
+    cell = next(c for c in load_suite("easy-mujoco").cells if c.algo == "bc" and c.env == "Reacher-v5")
+    row = run_cell(replace(cell, algo="reset-irl", params={"timesteps": 300_000}, eval_episodes=20), [0],
+                   progress=False)[0]
+    assert row["expert_queries"] == 0 and row["env_steps"] >= 300_000
+    assert row["normalized_score"] >= 0.9
 
 
 @pytest.mark.slow

@@ -1,6 +1,7 @@
 """The zero-query algorithms at their defaults on Reacher-v5, the `easy-mujoco` protocol (no store).
 
     python studies/zq-reacher/run.py iq-learn -- 0 1
+    python studies/zq-reacher/run.py reset-irl timesteps=300000 -- 0
 
 `easy-mujoco`'s Reacher-v5 cell (its shipped PPO expert, 25 demonstrations, ReLU MLP (512, 512),
 Adam lr 1e-3, batch 256) with ``algo`` replaced, 20 evaluation episodes. Prints one JSON line per
@@ -9,23 +10,30 @@ seed: return, the expert's and random's, normalised score, env steps, wall time,
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import sys
+import os
 
-from alice_il.experiments.runner import run_cell
-from alice_il.experiments.suites import load_suite
-from alice_il.utils import set_torch_threads
+# One BLAS thread, as alice-il's CLI and workers run (set before NumPy loads): OpenBLAS's thread
+# count changes a continuous expert's actions in the last bits, and a MuJoCo roll-out with them.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+
+from alice_il.experiments.runner import run_cell  # noqa: E402
+from alice_il.experiments.suites import load_suite  # noqa: E402
+from alice_il.utils import set_torch_threads  # noqa: E402
 
 
-def main(algo: str, seeds: list[int]) -> None:
+def main(algo: str, params: dict[str, object], seeds: list[int]) -> None:
     set_torch_threads()  # one torch thread, as in bench's workers
     cells = [c for c in load_suite("easy-mujoco").cells if c.algo == "bc" and c.env == "Reacher-v5"]
     assert len(cells) == 1, cells
-    cfg = dataclasses.replace(cells[0], algo=algo, eval_episodes=20)
+    cfg = dataclasses.replace(cells[0], algo=algo, params=params, eval_episodes=20)
     for s in seeds:
         row = run_cell(cfg, [s], store=None, progress=False)[0]
-        print(json.dumps({"algo": algo, "seed": s, "return": row["return_mean"], "expert": row["expert_return_mean"],
+        print(json.dumps({"algo": algo, "params": params, "seed": s, "return": row["return_mean"], "expert": row["expert_return_mean"],
                           "random": row["random_return_mean"], "score": row["normalized_score"],
                           "env_steps": row.get("env_steps"), "expert_queries": row["expert_queries"],
                           "wall_s": round(row["wall_s"], 1), "code_digest": row["code_digest"]}), flush=True)
@@ -33,4 +41,5 @@ def main(algo: str, seeds: list[int]) -> None:
 
 if __name__ == "__main__":
     i = sys.argv.index("--")
-    main(sys.argv[1], [int(a) for a in sys.argv[i + 1:]])
+    kv = [a.split("=", 1) for a in sys.argv[2:i]]
+    main(sys.argv[1], {k: json.loads(v) for k, v in kv}, [int(a) for a in sys.argv[i + 1:]])
