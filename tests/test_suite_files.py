@@ -50,6 +50,7 @@ PINNED = {
     "mujoco-presets-confirm": (24, "7bfe44176a3c16e6"),
     "walker2d-budget": (2, "cad05d28f913894e"),
     "yellow-light-hard": (2, "141191e891f368b3"),
+    "zq-mujoco": (14, "44450e3bd0b6e60c"),
 }
 BENCHMARKS = ["easy-classic", "easy-mujoco", "latching", "quick", "regimes", "regimes-confirm", "regimes-mujoco"]
 
