@@ -48,6 +48,15 @@ def pd_expert():
     return expert
 
 
+@pytest.fixture
+def reacher_cell():
+    """`easy-mujoco`'s Reacher-v5 cell (its BC cell: 25 demonstrations, MLP (512, 512)), for the
+    zero-query algorithms' MuJoCo "reaches the expert" tests (studies/zq-reacher)."""
+    from alice_il.experiments.suites import load_suite
+
+    return next(c for c in load_suite("easy-mujoco").cells if c.algo == "bc" and c.env == "Reacher-v5")
+
+
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 

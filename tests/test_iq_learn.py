@@ -21,7 +21,6 @@ from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
 from alice_il.experiments.presets import apply_preset
 from alice_il.experiments.runner import is_timing, run_cell
-from alice_il.experiments.suites import load_suite
 from alice_il.policies import PolicyConfig
 from alice_il.types import Policy
 
@@ -164,12 +163,11 @@ def test_offline_iq_learn_reaches_the_expert_on_cartpole_easy() -> None:
 
 
 @pytest.mark.slow
-def test_offline_iq_learn_reaches_the_expert_on_reacher() -> None:
+def test_offline_iq_learn_reaches_the_expert_on_reacher(reacher_cell: Any) -> None:
     """The defaults, offline, on `easy-mujoco`'s Reacher-v5 cell (25 demonstrations, MLP (512, 512)),
     calibration seed 0, 20 evaluation episodes: measured −4.78 against the expert's −3.75 (random
     −42.9), a normalised score of 0.97, in about 8 CPU minutes (studies/zq-reacher)."""
-    cell = next(c for c in load_suite("easy-mujoco").cells if c.algo == "bc" and c.env == "Reacher-v5")
-    row = run_cell(replace(cell, algo="iq-learn", eval_episodes=20), [0], progress=False)[0]
+    row = run_cell(replace(reacher_cell, algo="iq-learn", eval_episodes=20), [0], progress=False)[0]
     assert row["env_steps"] == 0 and row["expert_queries"] == 0
     assert row["normalized_score"] >= 0.9
 

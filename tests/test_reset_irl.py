@@ -19,7 +19,6 @@ from alice_il.envs import make, space_of
 from alice_il.experiments.config import ConfigError, RunConfig, from_dict
 from alice_il.experiments.presets import apply_preset
 from alice_il.experiments.runner import run_cell
-from alice_il.experiments.suites import load_suite
 from alice_il.policies import PolicyConfig, features
 from alice_il.types import DataError, flatten
 
@@ -95,13 +94,12 @@ def test_reset_irl_reaches_the_expert_on_cartpole_easy() -> None:
 
 
 @pytest.mark.slow
-def test_reset_irl_reaches_the_expert_on_reacher_at_300k_env_steps() -> None:
+def test_reset_irl_reaches_the_expert_on_reacher_at_300k_env_steps(reacher_cell: Any) -> None:
     """`easy-mujoco`'s Reacher-v5 cell (25 demonstrations, MLP (512, 512)) at a stated budget of
     300k env steps (the default, 100k, reaches a score of 0.82), calibration seed 0, 20 evaluation
     episodes: measured −6.00 against the expert's −3.75 (random −42.9), a normalised score of 0.94,
     in about 5.5 CPU minutes (studies/zq-reacher)."""
-    cell = next(c for c in load_suite("easy-mujoco").cells if c.algo == "bc" and c.env == "Reacher-v5")
-    row = run_cell(replace(cell, algo="reset-irl", params={"timesteps": 300_000}, eval_episodes=20), [0],
+    row = run_cell(replace(reacher_cell, algo="reset-irl", params={"timesteps": 300_000}, eval_episodes=20), [0],
                    progress=False)[0]
     assert row["expert_queries"] == 0 and row["env_steps"] >= 300_000
     assert row["normalized_score"] >= 0.9
