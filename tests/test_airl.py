@@ -1,6 +1,7 @@
 """AIRL: the discriminator's form (f = g + γ h(s') − h(s), logit D = f − log π), the
 demonstrations as transitions, the rollout's next views, no expert queries and the cost fields;
-the rewards read from f; slow: it reaches the expert on cartpole/easy at the default budget."""
+the rewards read from f; the initial std of continuous policies; slow: it reaches the expert on
+cartpole/easy at the default budget and on Reacher-v5 at a stated setting."""
 
 from __future__ import annotations
 
@@ -32,6 +33,8 @@ def test_config_is_checked() -> None:
         spec.parse({"reward": "survival"}, BCConfig())
     with pytest.raises(ConfigError, match="gamma"):
         spec.parse({"gamma": 1.5}, BCConfig())
+    with pytest.raises(ConfigError, match="log_std_init"):
+        spec.parse({"log_std_init": float("nan")}, BCConfig())
     assert spec.needs == {"demos"}
     assert spec.parse({}, BCConfig()) == AirlConfig()
 
@@ -125,6 +128,34 @@ def test_continuous_actions_return_a_policy_on_the_view() -> None:
     assert [h["iteration"] for h in res.history] == [1, 2] and all(np.isfinite(h["losses/disc"]) for h in res.history)
 
 
+def _pendulum_task() -> tuple[TrainInputs, BCConfig]:
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-0.1, 0.1, size=(20, 1)).astype(np.float32)
+    demo = Trajectory(obs=rng.normal(size=(21, 3)).astype(np.float32), acts=acts, labels=acts, rews=np.zeros(20),
+                      terminated=False, truncated=True)
+    bc = BCConfig(policy=PolicyConfig(hidden=(8,)))
+    return TrainInputs("Pendulum-v1", {}, space_of(make("Pendulum-v1")), (Member(5, [demo]),), bc), bc
+
+
+@pytest.mark.parametrize("log_std_init", [0.0, -2.5])
+def test_log_std_init_sets_the_gaussian_policys_initial_std(log_std_init: float) -> None:
+    """PPO's Gaussian starts at σ = exp(log_std_init) (SB3's default 0 is σ = 1 in action units);
+    TINY's 8 Adam steps of PPO move it by at most a few learning rates."""
+    task, bc = _pendulum_task()
+    spec = resolve("airl")
+    pol: Any = spec(task, spec.parse({**TINY, "log_std_init": log_std_init}, bc)).policies[0]
+    np.testing.assert_allclose(pol.sb3.log_std.detach().numpy(), [log_std_init], atol=0.01)
+
+
+def test_log_std_init_changes_nothing_for_discrete_actions() -> None:
+    cfg = RunConfig(env="CartPole-v1", algo="airl", demos=3, steps=100, eval_episodes=3, heldout=1, hidden=(16,),
+                    params=TINY)
+    a, b = (run_cell(c, [0], progress=False)[0] for c in (cfg, replace(cfg, params={**TINY, "log_std_init": -3.0})))
+    same = ("return_mean", "mismatch", "action_distance", "airl_train_env_return", "airl_disc_expert_acc",
+            "airl_disc_policy_acc")
+    assert [a[k] for k in same] == [b[k] for k in same]
+
+
 def _preset(name: str, **kw: Any) -> RunConfig:
     return from_dict(RunConfig, apply_preset({"preset": name, "algo": "airl", **kw}))
 
@@ -136,3 +167,16 @@ def test_airl_reaches_the_expert_on_cartpole_easy_at_the_default_budget() -> Non
     row = run_cell(_preset("cartpole/easy", eval_episodes=20), [0], progress=False)[0]
     assert row["return_mean"] >= 475
     assert row["expert_queries"] == 0 and row["env_steps"] == 100_352
+
+
+@pytest.mark.slow
+def test_airl_reaches_the_expert_on_reacher_with_a_small_initial_std(reacher_cell: Any) -> None:
+    """`easy-mujoco`'s Reacher-v5 cell (25 demonstrations, MLP (512, 512)), calibration seed 0, 20
+    evaluation episodes, at a stated setting: PPO on f alone (imitation's convention) from σ = e⁻²,
+    200k env steps. Measured −6.50 against the expert's −3.75 (random −42.9), a normalised score of
+    0.93, in about 4 CPU minutes; at the defaults (σ = 1 against the expert's actions of about 0.04,
+    the softplus reward) the same seed ends below random (studies/zq-reacher)."""
+    params = {"reward": "f", "log_std_init": -2.0, "timesteps": 200_000}
+    row = run_cell(replace(reacher_cell, algo="airl", params=params, eval_episodes=20), [0], progress=False)[0]
+    assert row["expert_queries"] == 0 and row["env_steps"] >= 200_000
+    assert row["normalized_score"] >= 0.9

@@ -174,7 +174,8 @@ def test_offline_iq_learn_reaches_the_expert_on_reacher(reacher_cell: Any) -> No
 
 @pytest.mark.slow
 @pytest.mark.xfail(reason="a known miss: seed 0 returns 1451.8 against the expert's 3528 at the defaults "
-                          "(studies/iq-learn-calibrate); about 9 CPU minutes", strict=False)
+                          "(studies/iq-learn-calibrate); about 9 CPU minutes; strict, so a pass fails until "
+                          "the study and this mark are updated", strict=True)
 def test_offline_iq_learn_reaches_the_expert_on_hopper_easy() -> None:
     """The defaults, offline, on the MuJoCo Easy preset: within 10% of the shipped expert."""
     row = run_cell(_preset("hopper/easy", eval_episodes=5, heldout=2), [0], progress=False)[0]

@@ -69,6 +69,9 @@ class AirlConfig:
     """GAE λ."""
     ent_coef: float = 0.0
     """PPO entropy bonus."""
+    log_std_init: float = 0.0
+    """Initial log standard deviation of PPO's Gaussian policy (continuous actions only; SB3's
+    default 0, i.e. σ = 1 in the env's action units, whatever the expert's action scale)."""
     reward: str = "gail"
     """PPO's reward: "gail" = −log(1 − D) = softplus(f − log π) (GAIL's default, ≥ 0), "logit" =
     log D − log(1 − D) = f − log π (the paper's) or "f" = f(s, a, s') alone."""
@@ -93,6 +96,7 @@ class AirlConfig:
         check_range("gamma", self.gamma, 0, 1)
         check_range("gae_lambda", self.gae_lambda, 0, 1)
         check_range("ent_coef", self.ent_coef, 0)
+        check_range("log_std_init", self.log_std_init, -20, 5)
         check_choice("reward", self.reward, REWARDS)
         for h in self.disc_hidden:
             check_range("disc_hidden", h, 1, 100_000, integer=True)
@@ -136,7 +140,8 @@ def _train_member(task: TrainInputs, member: Member, cfg: AirlConfig) -> tuple[T
     hidden = list(pcfg.hidden)
     model = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps, batch_size=cfg.batch_size,
                 n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, ent_coef=cfg.ent_coef,
-                policy_kwargs={"net_arch": {"pi": hidden, "vf": hidden}}, seed=streams.reset_seed(member.seed, "airl", 0),
+                policy_kwargs={"net_arch": {"pi": hidden, "vf": hidden}, "log_std_init": cfg.log_std_init},
+                seed=streams.reset_seed(member.seed, "airl", 0),
                 device="cpu", verbose=0)
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a /tmp/SB3-* folder per learn()
     rows: list[dict[str, Any]] = []
