@@ -111,14 +111,18 @@ def test_row_cost_fields_no_queries_on_the_history_view() -> None:
     assert row["airl_wall_s"] > 0 and row["airl_reward_kind"] == "gail" and row["history"] == 1
 
 
-def test_continuous_actions_return_a_policy_on_the_view() -> None:
-    space = space_of(make("Pendulum-v1"))
+def _pendulum_task(action_scale: float, hide: tuple[int, ...] = ()) -> tuple[TrainInputs, BCConfig]:
+    """One random Pendulum-v1 demonstration of 20 steps, actions uniform in ±``action_scale``."""
     rng = np.random.default_rng(0)
-    acts = rng.uniform(-2, 2, size=(20, 1)).astype(np.float32)
+    acts = rng.uniform(-action_scale, action_scale, size=(20, 1)).astype(np.float32)
     demo = Trajectory(obs=rng.normal(size=(21, 3)).astype(np.float32), acts=acts, labels=acts, rews=np.zeros(20),
                       terminated=False, truncated=True)
-    bc = BCConfig(policy=PolicyConfig(hidden=(8,), hide=(2,)))
-    task = TrainInputs("Pendulum-v1", {}, space, (Member(5, [demo]),), bc)
+    bc = BCConfig(policy=PolicyConfig(hidden=(8,), hide=hide))
+    return TrainInputs("Pendulum-v1", {}, space_of(make("Pendulum-v1")), (Member(5, [demo]),), bc), bc
+
+
+def test_continuous_actions_return_a_policy_on_the_view() -> None:
+    task, bc = _pendulum_task(action_scale=2.0, hide=(2,))
     spec = resolve("airl")
     res = spec(task, spec.parse({**TINY, "state_only": True}, bc))
     pol: Any = res.policies[0]
@@ -128,20 +132,11 @@ def test_continuous_actions_return_a_policy_on_the_view() -> None:
     assert [h["iteration"] for h in res.history] == [1, 2] and all(np.isfinite(h["losses/disc"]) for h in res.history)
 
 
-def _pendulum_task() -> tuple[TrainInputs, BCConfig]:
-    rng = np.random.default_rng(0)
-    acts = rng.uniform(-0.1, 0.1, size=(20, 1)).astype(np.float32)
-    demo = Trajectory(obs=rng.normal(size=(21, 3)).astype(np.float32), acts=acts, labels=acts, rews=np.zeros(20),
-                      terminated=False, truncated=True)
-    bc = BCConfig(policy=PolicyConfig(hidden=(8,)))
-    return TrainInputs("Pendulum-v1", {}, space_of(make("Pendulum-v1")), (Member(5, [demo]),), bc), bc
-
-
 @pytest.mark.parametrize("log_std_init", [0.0, -2.5])
 def test_log_std_init_sets_the_gaussian_policys_initial_std(log_std_init: float) -> None:
     """PPO's Gaussian starts at σ = exp(log_std_init) (SB3's default 0 is σ = 1 in action units);
     TINY's 8 Adam steps of PPO move it by at most a few learning rates."""
-    task, bc = _pendulum_task()
+    task, bc = _pendulum_task(action_scale=0.1)
     spec = resolve("airl")
     pol: Any = spec(task, spec.parse({**TINY, "log_std_init": log_std_init}, bc)).policies[0]
     np.testing.assert_allclose(pol.sb3.log_std.detach().numpy(), [log_std_init], atol=0.01)
