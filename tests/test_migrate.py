@@ -23,23 +23,29 @@ CELLS = [RunConfig(env="CartPole-v1", algo=a, demos=2, steps=50, eval_episodes=2
 SEEDS = [0, 1, 2]
 
 
-@pytest.fixture()
-def old_store(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """A store whose rows of suite ``t`` were made by "old code" (digest OLD) and reproduce today."""
-    monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
+def _old_rows(tmp_path: Path, seeds: dict[str, list[int]]) -> Path:
+    """A store whose rows of each suite (its seeds) were made by "old code" (digest OLD) and reproduce today."""
     fresh = Store(tmp_path / "fresh.sqlite")
-    for cfg in CELLS:
-        run_cell(cfg, SEEDS, store=fresh, suite="t", progress=False)
     old = Store(tmp_path / "data" / "results.sqlite")
-    entries = []
-    for _key, row, _suites in fresh.entries("t"):
-        row = {**row, "code_digest": OLD}
-        row["row_digest"] = row_digest(row)
-        entries.append((row_key(row["config"], OLD, row["expert_digest"]), "ck", row["config"], row))
-    old.put_many(entries, "t")
+    for suite, block in seeds.items():
+        for cfg in CELLS:
+            run_cell(cfg, block, store=fresh, suite=suite, progress=False)
+        entries = []
+        for _key, row, _suites in fresh.entries(suite):
+            row = {**row, "code_digest": OLD}
+            row["row_digest"] = row_digest(row)
+            entries.append((row_key(row["config"], OLD, row["expert_digest"]), "ck", row["config"], row))
+        old.put_many(entries, suite)
     fresh.close()
     old.close()
     return tmp_path / "data" / "results.sqlite"
+
+
+@pytest.fixture()
+def old_store(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Suite ``t``'s rows (seeds 0-2) made by "old code"."""
+    monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
+    return _old_rows(tmp_path, {"t": SEEDS})
 
 
 def test_a_pure_refactor_migrates_every_row_after_a_sample(old_store: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -127,3 +133,22 @@ def test_plan_groups_by_cell_and_samples_the_lowest_seeds(old_store: Path) -> No
     store.close()
     assert sorted(c.cfg.algo for c in p.cells) == ["bc", "dagger"]
     assert all(sorted(c.rows) == SEEDS and c.sample == [0, 1] for c in p.cells)
+
+
+def test_a_cell_two_suites_share_is_sampled_on_each_suites_seeds(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """The same configs on a calibration block (seeds 0-1) and a confirmation block (1000-1001): the
+    lowest seed of each block is recomputed, so a migration checks both."""
+    monkeypatch.setenv("ALICE_IL_DATA", str(tmp_path / "data"))
+    path = _old_rows(tmp_path, {"cal": [0, 1], "conf": [1000, 1001]})
+    store = Store(path, read_only=True)
+    p = migrate.plan(store, ["cal", "conf"])
+    assert len(p.cells) == 2 and all(sorted(c.rows) == [0, 1, 1000, 1001] and c.sample == [0, 1000] for c in p.cells)
+    assert [c.sample for c in migrate.plan(store, ["conf"]).cells] == [[1000], [1000]]  # only the suite asked for
+    store.close()
+    assert cli.main(["results", "migrate", "--suite", "cal", "--suite", "conf"]) == 0
+    assert "8 stale rows in 2 cells" in capsys.readouterr().err
+    store = Store(path, read_only=True)
+    row = store.get(cell_keys(CELLS[1], [1001])[1001])
+    assert row is not None and row["migration_verified_by"] == sorted(cell_keys(CELLS[1], [0, 1000]).values())
+    store.close()

@@ -167,7 +167,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="only this suite's rows ('cli': rows of alice-il run); default all (migrate: repeat for "
                          "several suites; required)")
     rs.add_argument("--per-cell", type=int, default=1, metavar="K",
-                    help="migrate: seeds recomputed per cell (the K lowest; default 1)")
+                    help="migrate: seeds recomputed per cell and suite (the K lowest; default 1)")
     rs.add_argument("--dry-run", action="store_true", help="migrate: verify, and write nothing")
     rs_fmt = rs.add_mutually_exclusive_group()
     rs_fmt.add_argument("--csv", action="store_true", help="every flattened column as CSV")

@@ -11,8 +11,8 @@ that changes no number included — makes every stored row stale, and ``bench`` 
    ``bench`` too: bit-identical rows are promised on one machine type only, so recomputing it here
    could not tell a refactor from the machine.
 2. It groups them by cell (the config without the seed) and recomputes a stratified sample under
-   the installed code: the ``per_cell`` lowest seeds of every cell, so every algorithm × preset ×
-   setting of the suites is checked.
+   the installed code: the ``per_cell`` lowest seeds of every cell in each of the suites, so every
+   algorithm × preset × setting of the suites is checked, on each seed block a cell has.
 3. It compares every recomputed row with its stored row field by field (``runner.same_results``:
    everything but the timing fields, the code digest and the row's content hash).
 4. Only if every sampled row is identical does it write anything: the recomputed rows as the
@@ -114,8 +114,18 @@ def plan(store: Store, suites: list[str], per_cell: int = 1) -> Plan:
             ck = config_key(to_dict(cell))
             cells.setdefault(ck, Cell(cell, {})).rows[cfg.seed] = (key, row, labels)
     for c in cells.values():
-        c.sample = sorted(c.rows)[:per_cell]
+        c.sample = _sample(c, suites, per_cell)
     return Plan(list(cells.values()), current, skipped)
+
+
+def _sample(c: Cell, suites: list[str], per_cell: int) -> list[int]:
+    """The ``per_cell`` lowest seeds of the cell in each of ``suites`` its rows belong to: a cell two
+    suites share (the same config on two seed blocks, e.g. calibration and confirmation) is checked on
+    each block."""
+    chosen: set[int] = set()
+    for suite in suites:
+        chosen.update(sorted(s for s, (_, _, labels) in c.rows.items() if suite in labels)[:per_cell])
+    return sorted(chosen) or sorted(c.rows)[:per_cell]
 
 
 def machine_type(platform: dict[str, Any] | None) -> tuple[Any, ...]:
@@ -188,7 +198,7 @@ def report(p: Plan) -> list[str]:
     """What ``plan`` + ``verify`` found, one line per fact (and one per differing cell)."""
     sampled = sum(len(c.recomputed) for c in p.cells)
     lines = [f"{p.stale} stale rows in {len(p.cells)} cells ({p.current} already current, {len(p.skipped)} left to "
-             f"bench); recomputed {sampled} rows (at least one seed of every cell)"]
+             f"bench); recomputed {sampled} rows (at least one seed of every cell in each suite)"]
     lines += [f"  skipped: {s}" for s in p.skipped[:10]]
     for c in p.differing:
         first = ", ".join(f"seed {s}: {', '.join(f[:6])}" for s, f in sorted(c.differences.items()))
