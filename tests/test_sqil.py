@@ -178,3 +178,16 @@ def test_sqil_reaches_the_expert_on_cartpole_easy_at_the_default_budget() -> Non
     row = run_cell(cfg, [0], progress=False)[0]
     assert row["return_mean"] >= 0.95 * row["expert_return_mean"] and row["expert_return_mean"] >= 475
     assert row["expert_queries"] == 0 and row["env_steps"] == 30_000
+
+
+@pytest.mark.slow
+def test_sqil_reaches_the_expert_on_reacher_at_10k_env_steps(reacher_cell: Any) -> None:
+    """`easy-mujoco`'s Reacher-v5 cell (25 demonstrations, MLP (512, 512)), calibration seed 0, 20
+    evaluation episodes, at a stated budget of 10k env steps: −7.28 against the expert's −3.75
+    (random −42.9), a normalised score of 0.91, in about 8 CPU minutes. SQIL's roll-outs improve
+    until about 7k env steps and then fall back: at its 30k default the same seed scores 0.72, at
+    100k 0.73, and neither a fixed α of 0.01 nor 0.001 helps (studies/zq-reacher)."""
+    row = run_cell(replace(reacher_cell, algo="sqil", params={"timesteps": 10_000}, eval_episodes=20), [0],
+                   progress=False)[0]
+    assert row["expert_queries"] == 0 and row["env_steps"] == 10_000
+    assert row["normalized_score"] >= 0.9
