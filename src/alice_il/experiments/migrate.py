@@ -121,11 +121,11 @@ def plan(store: Store, suites: list[str], per_cell: int = 1) -> Plan:
 def _sample(c: Cell, suites: list[str], per_cell: int) -> list[int]:
     """The ``per_cell`` lowest seeds of the cell in each of ``suites`` its rows belong to: a cell two
     suites share (the same config on two seed blocks, e.g. calibration and confirmation) is checked on
-    each block."""
+    each block. Every row was found through one of ``suites``, so every cell gets a sample."""
     chosen: set[int] = set()
     for suite in suites:
         chosen.update(sorted(s for s, (_, _, labels) in c.rows.items() if suite in labels)[:per_cell])
-    return sorted(chosen) or sorted(c.rows)[:per_cell]
+    return sorted(chosen)
 
 
 def machine_type(platform: dict[str, Any] | None) -> tuple[Any, ...]:
