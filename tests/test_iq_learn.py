@@ -39,7 +39,7 @@ def test_config_is_checked() -> None:
     assert spec.parse({}, BCConfig()) == IQLearnConfig()
     for bad, field in (({"updates": 0}, "updates"), ({"temperature": 0.0}, "temperature"),
                        ({"online_steps": -1}, "online_steps"), ({"gamma": 1.0}, "gamma"),
-                       ({"chi_alpha": 0}, "chi_alpha")):
+                       ({"chi_alpha": 0}, "chi_alpha"), ({"target": "soft"}, "target")):
         with pytest.raises(ConfigError, match=field) as e:
             spec.parse(bad, BCConfig())
         assert "\n" not in str(e.value) and "got" in str(e.value)
@@ -56,14 +56,42 @@ def test_soft_value_and_the_loss_by_hand() -> None:
     loss, info = iq_loss(q, v, nv, done, expert, gamma=0.5, chi_alpha=0.25)
     y = np.array([0.5, 0.0, 1.0])  # (1 − done) γ V(s')
     r = np.array([1.0, 2.0, 0.5]) - y
-    want = -r[:2].mean() + (np.array([1.5, 2.5, 1.0]) - y).mean() + (r**2).mean() / (4 * 0.25)
+    want = -r[:2].mean() + (np.array([1.5, 2.5, 1.0]) - y).mean() + (r[:2] ** 2).mean() / (4 * 0.25)
     assert float(loss) == pytest.approx(want, rel=1e-6)
     assert info["charts/expert_reward"] == pytest.approx(r[:2].mean(), rel=1e-6)
-    # the gradient: −1/n_expert on the expert's rows, plus the χ² term's 2 r / (4 chi_alpha n) on every row
+    # the gradient: −1/n_expert plus the χ² term's 2 r / (4 chi_alpha n_expert) on the expert's rows; the
+    # agent's row enters through the value term only (V and V(s') are inputs here), so its Q gets none
     qq = q.clone().requires_grad_(True)
     iq_loss(qq, v, nv, done, expert, 0.5, 0.25)[0].backward()
     assert qq.grad is not None
-    np.testing.assert_allclose(qq.grad.numpy(), -np.array([0.5, 0.5, 0.0]) + 2 * r / (4 * 0.25 * 3), rtol=1e-6)
+    np.testing.assert_allclose(qq.grad.numpy(), np.r_[-0.5 + 2 * r[:2] / (4 * 0.25 * 2), 0.0], rtol=1e-6)
+
+
+def test_the_target_critic_is_polyak_except_for_discrete_actions_online() -> None:
+    """"auto" is the authors' setting per action type: soft-Q (discrete) online reads V(s') from the
+    critic itself, everything else from the Polyak target; explicit choices override it."""
+    offline, online = IQLearnConfig(), IQLearnConfig(online_steps=100)
+    assert offline.uses_target(discrete=True) and offline.uses_target(discrete=False)
+    assert not online.uses_target(discrete=True) and online.uses_target(discrete=False)
+    assert not replace(offline, target="critic").uses_target(discrete=False)
+    assert replace(online, target="polyak").uses_target(discrete=True)
+
+
+def test_without_a_target_critic_v_of_the_next_state_carries_the_gradient() -> None:
+    from alice_il.algorithms.iq_learn_nets import Agent
+
+    space = space_of(make("CartPole-v1"))
+    pcfg = BCConfig().policy.resolved(space)
+    b = {"obs": torch.zeros(4, 4), "next_obs": torch.ones(4, 4), "act": torch.tensor([0.0, 1.0, 0.0, 1.0]),
+         "done": torch.zeros(4), "is_expert": torch.tensor([True, True, False, False])}
+    grads = {}
+    for target in ("polyak", "critic"):
+        agent = Agent(4, pcfg, space, IQLearnConfig(target=target, online_steps=10), seed=0)
+        assert (agent.q_target is None) == (target == "critic")
+        agent.update(b)
+        grads[target] = [p.grad.clone() for p in agent.q.parameters() if p.grad is not None]
+    assert len(grads["critic"]) == len(grads["polyak"]) > 0  # the gradients of one step (still on the params)
+    assert any(not torch.equal(a, c) for a, c in zip(grads["polyak"], grads["critic"]))
 
 
 def test_expert_transitions_mark_termination_and_shift_the_history(pd_expert: Any) -> None:
@@ -160,6 +188,20 @@ def test_offline_iq_learn_reaches_the_expert_on_cartpole_easy() -> None:
     rows = run_cell(_preset("cartpole/easy", eval_episodes=10, heldout=2), [0, 1], progress=False)
     assert all(r["env_steps"] == 0 and r["expert_queries"] == 0 for r in rows)
     assert min(r["return_mean"] for r in rows) >= 475
+
+
+@pytest.mark.slow
+def test_online_iq_learn_reaches_the_expert_on_cartpole_easy_on_most_seeds() -> None:
+    """The defaults online at 10,000 env steps (one per update), calibration seeds 0–5, 10 evaluation
+    episodes: measured 500, 500, 500, 275.7, 374.4, 500 (mean 441.7), about 20 s a seed
+    (studies/iq-learn-calibrate); the old objective (the χ² term and a Polyak target on the agent's
+    rows too) gave 437.1, 40.6, 43.9 on seeds 0–2. Offline reaches 500 on every seed: online mode is
+    the weaker of the two here."""
+    rows = run_cell(_preset("cartpole/easy", eval_episodes=10, heldout=2, params={"online_steps": 10_000}),
+                    list(range(6)), progress=False)
+    assert all(r["env_steps"] == 10_000 and r["expert_queries"] == 0 for r in rows)
+    returns = [r["return_mean"] for r in rows]
+    assert float(np.median(returns)) >= 475 and float(np.mean(returns)) >= 400
 
 
 @pytest.mark.slow

@@ -6,10 +6,11 @@ implicit (r = Q(s, a) − γ V(s')) and its policy is the soft-greedy policy of 
     repeat ``updates`` times:
         (online: step the env with the current stochastic policy, ``online_steps`` in all)
         y = (1 − done) γ V(s'),  r = Q(s, a) − y
-        loss = −E_expert[r] + E_ρ[V(s) − y] + 1/(4 ``chi_alpha``) E_ρ[r²]
+        loss = −E_expert[r] + E_ρ[V(s) − y] + 1/(4 ``chi_alpha``) E_expert[r²]
             ρ = the expert's transitions (offline) or the expert's and the agent's (online)
+            V(s') from a Polyak target critic, or from the critic itself (``target``)
         continuous: π ← a step on E[α log π(ã|s) − Q(s, ã)], ã ~ π(·|s) (SAC's actor loss)
-        target network ← Polyak average (``target_tau``)
+        target critic (if any) ← Polyak average (``target_tau``)
     return the greedy policy: argmax_a Q (discrete) or π's mean (continuous)
 
 V is the soft value: α log Σ_a exp(Q(s, a)/α) (discrete) or Q(s, ã) − α log π(ã|s) with one
@@ -33,7 +34,7 @@ from alice_il import seeds as streams
 from alice_il.algorithms.api import Member, Trained, TrainInputs, TrainResult, algorithm, member_by_member
 from alice_il.envs import Space
 from alice_il.learner_config import PolicyConfig, features
-from alice_il.types import check_range, flatten
+from alice_il.types import check_choice, check_range, flatten
 
 if TYPE_CHECKING:
     import torch
@@ -42,6 +43,9 @@ if TYPE_CHECKING:
 
 # The objective and the networks (iq_learn_nets.py, torch) are imported where they are used: this
 # module and its config import without torch, so the command line checks a run's params before torch.
+
+
+TARGETS = ("auto", "polyak", "critic")
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,8 @@ class IQLearnConfig:
     """χ² regulariser weight: the loss adds 1/(4 · chi_alpha) · E[r²]."""
     target_tau: float = 0.005
     """Polyak rate of the target critic that gives V(s') (1: a copy of the critic's last weights)."""
+    target: str = "auto"
+    """What gives V(s'): "polyak" (the target critic), "critic" (the critic itself, through its gradient), "auto" ("critic" for discrete actions online, "polyak" otherwise)."""
 
     def check(self) -> None:
         check_range("updates", self.updates, 1, 10**8, integer=True)
@@ -77,6 +83,13 @@ class IQLearnConfig:
         check_range("temperature", self.temperature, 0, 100, lo_open=True)
         check_range("chi_alpha", self.chi_alpha, 0, 10**6, lo_open=True)
         check_range("target_tau", self.target_tau, 0, 1, lo_open=True)
+        check_choice("target", self.target, TARGETS)
+
+    def uses_target(self, discrete: bool) -> bool:
+        """Whether V(s') comes from the Polyak target critic ("auto": not for discrete actions online)."""
+        if self.target == "auto":
+            return not (discrete and self.online_steps > 0)
+        return self.target == "polyak"
 
 
 # --- data -------------------------------------------------------------------------------------------

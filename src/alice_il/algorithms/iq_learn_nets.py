@@ -32,13 +32,14 @@ def soft_value(q: torch.Tensor, temperature: float) -> torch.Tensor:
 
 def iq_loss(q: torch.Tensor, v: torch.Tensor, next_v: torch.Tensor, done: torch.Tensor, is_expert: torch.Tensor,
             gamma: float, chi_alpha: float) -> tuple[torch.Tensor, dict[str, float]]:
-    """The inverse soft-Q loss with the χ² regulariser on rows ρ (all rows given; ``is_expert`` marks
-    the expert's): −E_expert[Q − y] + E_ρ[V − y] + 1/(4 chi_alpha) E_ρ[(Q − y)²], y = (1 − done) γ V(s')."""
+    """The inverse soft-Q loss on rows ρ (all rows given; ``is_expert`` marks the expert's) with the χ²
+    regulariser on the expert's rows: −E_expert[Q − y] + E_ρ[V − y] + 1/(4 chi_alpha) E_expert[(Q − y)²],
+    y = (1 − done) γ V(s')."""
     y = (1 - done) * gamma * next_v
     r = q - y
     expert_term = -r[is_expert].mean()
     value_term = (v - y).mean()
-    chi2 = (r**2).mean() / (4 * chi_alpha)
+    chi2 = (r[is_expert] ** 2).mean() / (4 * chi_alpha)
     loss = expert_term + value_term + chi2
     return loss, {"losses/iq": float(loss.detach()), "losses/value": float(value_term.detach()),
                   "losses/chi2": float(chi2.detach()), "charts/expert_reward": float(r[is_expert].mean().detach())}
@@ -81,7 +82,7 @@ class Agent:
             torch.manual_seed(streams.torch_seed(seed, "iq-learn", 1))
             self.q = _mlp([in_dim, *hidden, n] if self.discrete else [in_dim + n, *hidden, 1], pcfg.activation)
             self.actor = None if self.discrete else _mlp([in_dim, *hidden, 2 * n], pcfg.activation)
-        self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        self.q_target = copy.deepcopy(self.q).requires_grad_(False) if cfg.uses_target(space.discrete) else None
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
         self.actor_opt = None if self.actor is None else torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.gen = torch.Generator().manual_seed(streams.torch_seed(seed, "iq-learn", 2))
@@ -124,8 +125,11 @@ class Agent:
     def update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         """One critic step (and one actor step) on a minibatch ``b`` (obs, act, next_obs, done, is_expert)."""
         cfg = self.cfg
-        with torch.no_grad():
-            next_v = self.value(self.q_target, b["next_obs"])
+        if self.q_target is None:
+            next_v = self.value(self.q, b["next_obs"])
+        else:
+            with torch.no_grad():
+                next_v = self.value(self.q_target, b["next_obs"])
         q = self.q_value(self.q, b["obs"], b["act"])
         v = self.value(self.q, b["obs"])
         loss, info = iq_loss(q, v, next_v, b["done"], b["is_expert"], cfg.gamma, cfg.chi_alpha)
@@ -139,7 +143,8 @@ class Agent:
             actor_loss.backward()
             self.actor_opt.step()
             info["losses/actor"] = float(actor_loss.detach())
-        with torch.no_grad():
-            for p, pt in zip(self.q.parameters(), self.q_target.parameters()):
-                pt.mul_(1 - cfg.target_tau).add_(p, alpha=cfg.target_tau)
+        if self.q_target is not None:
+            with torch.no_grad():
+                for p, pt in zip(self.q.parameters(), self.q_target.parameters()):
+                    pt.mul_(1 - cfg.target_tau).add_(p, alpha=cfg.target_tau)
         return info
