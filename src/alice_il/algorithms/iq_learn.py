@@ -67,9 +67,9 @@ class IQLearnConfig:
     temperature: float = 0.01
     """Entropy temperature α of the soft value and of the policy."""
     chi_alpha: float = 0.5
-    """χ² regulariser weight: the loss adds 1/(4 · chi_alpha) · E[r²]."""
+    """χ² regulariser weight: the loss adds 1/(4 · chi_alpha) · E[r²] over the expert's transitions."""
     target_tau: float = 0.005
-    """Polyak rate of the target critic that gives V(s') (1: a copy of the critic's last weights)."""
+    """Polyak rate of the target critic that gives V(s') when ``target`` uses one (1: a copy of the critic's last weights)."""
     target: str = "auto"
     """What gives V(s'): "polyak" (the target critic), "critic" (the critic itself, through its gradient), "auto" ("critic" for discrete actions online, "polyak" otherwise)."""
 
