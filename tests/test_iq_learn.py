@@ -194,8 +194,8 @@ def test_offline_iq_learn_reaches_the_expert_on_cartpole_easy() -> None:
 def test_online_iq_learn_reaches_the_expert_on_cartpole_easy_on_most_seeds() -> None:
     """The defaults online at 10,000 env steps (one per update), calibration seeds 0–5, 10 evaluation
     episodes: measured 500, 500, 500, 275.7, 374.4, 500 (mean 441.7), about 20 s a seed
-    (studies/iq-learn-calibrate); the old objective (the χ² term and a Polyak target on the agent's
-    rows too) gave 437.1, 40.6, 43.9 on seeds 0–2. Offline reaches 500 on every seed: online mode is
+    (studies/iq-learn-calibrate); the old objective (the χ² term on the agent's rows too, and a Polyak
+    target) gave 437.1, 40.6, 43.9 on seeds 0–2. Offline reaches 500 on every seed: online mode is
     the weaker of the two here."""
     rows = run_cell(_preset("cartpole/easy", eval_episodes=10, heldout=2, params={"online_steps": 10_000}),
                     list(range(6)), progress=False)

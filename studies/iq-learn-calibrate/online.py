@@ -35,39 +35,24 @@ from alice_il.utils import set_torch_threads  # noqa: E402
 
 
 def _loss(value_rows: str, chi_rows: str):  # type: ignore[no-untyped-def]
-    def loss(q, v, next_v, done, is_expert, gamma, chi_alpha, q_reg=None):  # type: ignore[no-untyped-def]
+    def loss(q, v, next_v, done, is_expert, gamma, chi_alpha):  # type: ignore[no-untyped-def]
         y = (1 - done) * gamma * next_v
         r = q - y
         value = (v - y)[is_expert].mean() if value_rows == "expert" else (v - y).mean()
-        reg = (q if q_reg is None else q_reg) - y
-        chi2 = ((reg[is_expert] if chi_rows == "expert" else reg) ** 2).mean() / (4 * chi_alpha)
+        chi2 = ((r[is_expert] if chi_rows == "expert" else r) ** 2).mean() / (4 * chi_alpha)
         total = -r[is_expert].mean() + value + chi2
         return total, {"losses/iq": float(total.detach()), "charts/expert_reward": float(r[is_expert].mean().detach())}
     return loss
 
 
-def _chi_policy_update(self, b):  # type: ignore[no-untyped-def]
-    """Agent.update with the χ² term at Q(s, ã), ã ~ softmax(Q/α), on the agent's rows (discrete)."""
-    cfg = self.cfg
-    if self.q_target is None:
-        next_v = self.value(self.q, b["next_obs"])
-    else:
-        with torch.no_grad():
-            next_v = self.value(self.q_target, b["next_obs"])
-    q_all = self.q(b["obs"])
-    q = q_all.gather(1, b["act"].long().view(-1, 1))[:, 0]
-    sampled = torch.multinomial(torch.softmax(q_all.detach() / cfg.temperature, -1), 1, generator=self.gen)
-    q_reg = torch.where(b["is_expert"], q, q_all.gather(1, sampled)[:, 0])
-    loss, info = _loss("all", "all")(q, iq_learn_nets.soft_value(q_all, cfg.temperature), next_v, b["done"],
-                                     b["is_expert"], cfg.gamma, cfg.chi_alpha, q_reg)
-    self.q_opt.zero_grad()
-    loss.backward()
-    self.q_opt.step()
-    if self.q_target is not None:
-        with torch.no_grad():
-            for p, pt in zip(self.q.parameters(), self.q_target.parameters()):
-                pt.mul_(1 - cfg.target_tau).add_(p, alpha=cfg.target_tau)
-    return info
+def _chi_policy_q_value(self, net, x, a):  # type: ignore[no-untyped-def]
+    """Agent.q_value at the stored action on the expert's rows (the minibatch's first half online) and
+    at an action sampled from softmax(Q/α) on the agent's (discrete); the agent's Q enters only the
+    χ² term, so with ``chi-all``'s loss this is the authors' ``regularize``."""
+    q_all = net(x)
+    sampled = torch.multinomial(torch.softmax(q_all.detach() / self.cfg.temperature, -1), 1, generator=self.gen)
+    expert = (torch.arange(len(x)) < len(x) // 2).view(-1, 1)
+    return q_all.gather(1, torch.where(expert, a.long().view(-1, 1), sampled))[:, 0]
 
 
 def patch(variant: str) -> None:
@@ -76,7 +61,8 @@ def patch(variant: str) -> None:
     elif variant == "value-expert":
         iq_learn_nets.iq_loss = _loss("expert", "expert")
     elif variant == "chi-policy":
-        iq_learn_nets.Agent.update = _chi_policy_update
+        iq_learn_nets.iq_loss = _loss("all", "all")
+        iq_learn_nets.Agent.q_value = _chi_policy_q_value
     elif variant == "no-terminal":
         minibatch = iq_learn._minibatch
 
@@ -91,6 +77,8 @@ def patch(variant: str) -> None:
 
 def main() -> None:
     variant, params = sys.argv[1], json.loads(sys.argv[2])
+    if variant == "chi-policy" and not params.get("online_steps"):
+        raise SystemExit("chi-policy needs online_steps > 0 (the agent's rows are the minibatch's second half)")
     seeds = [int(s) for s in sys.argv[3:]] or [0, 1, 2]
     patch(variant)
     set_torch_threads()
