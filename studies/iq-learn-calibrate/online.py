@@ -12,7 +12,7 @@ VARIANT:
   value-expert   the value term on the expert's rows only (the agent's rows then enter no critic loss)
   no-terminal    the installed objective with every ``done`` set to 0 (nothing terminates)
 One JSON line per seed: the return over 10 evaluation episodes, the mismatch, the training episodes'
-mean return. Rows go to ALICE_IL_DATA's store only if one is used by run_cell (none: store=None).
+mean return. No store: the rows are printed, not saved.
 """
 
 from __future__ import annotations
