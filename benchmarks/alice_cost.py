@@ -9,6 +9,10 @@ leaves out its refit on all demonstrations where that refit is the library's BC 
 α = 0 choice), a fit a cache of the bc cell's fits can supply. Also each fit's share by label.
 
     python benchmarks/alice_cost.py [--presets cartpole/hard,mountaincar/goldilocks] [--json]
+    python benchmarks/alice_cost.py --params '{"iterations": 2}' --params '{"alpha_grid": [0, 1]}'
+
+Each ``--params`` (a JSON object of ``alice`` params) adds a cheaper setting, timed in the same
+process after the default, so the settings of a cost-against-results study share one BC baseline.
 """
 
 from __future__ import annotations
@@ -72,8 +76,8 @@ def _fit_timer(fits: dict[str, float]) -> None:
         module.fit_policies = timed  # type: ignore[attr-defined]
 
 
-def cell_cpu(preset: str, algo: str, fits: dict[str, float]) -> float:
-    """CPU seconds of one cell's training (3 seeds batched)."""
+def cell_cpu(preset: str, algo: str, fits: dict[str, float], params: dict[str, Any] | None = None) -> float:
+    """CPU seconds of one cell's training (3 seeds batched), the algorithm at ``params``."""
     from alice_il.experiments import runner
     from alice_il.experiments.config import RunConfig, from_dict
     from alice_il.experiments.presets import apply_preset
@@ -88,7 +92,7 @@ def cell_cpu(preset: str, algo: str, fits: dict[str, float]) -> float:
     runner.check_algorithm = timed_check  # type: ignore[assignment]
     try:
         fits.clear()
-        cfg = from_dict(RunConfig, apply_preset({"preset": preset, "algo": algo, **BUDGET}))
+        cfg = from_dict(RunConfig, apply_preset({"preset": preset, "algo": algo, **BUDGET, **({"params": params} if params else {})}))
         rows = runner.run_cell(cfg, SEEDS, store=None, progress=False)
     finally:
         runner.check_algorithm = real  # type: ignore[assignment]
@@ -100,8 +104,14 @@ def cell_cpu(preset: str, algo: str, fits: dict[str, float]) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--presets", default="cartpole/hard,mountaincar/goldilocks")
+    ap.add_argument("--params", action="append", default=[], metavar="JSON",
+                    help="a JSON object of alice params: one more setting to time (repeat for several)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
+    variants = [json.loads(p) for p in a.params]
+    for v in variants:
+        if not isinstance(v, dict):
+            ap.error(f"--params: {v!r} is not a JSON object; pass e.g. '{{\"iterations\": 2}}'")
     torch.set_num_threads(1)
     os.environ.setdefault("ALICE_IL_DATA", tempfile.mkdtemp(prefix="alice-cost-"))
     fits: dict[str, float] = defaultdict(float)
@@ -116,6 +126,11 @@ def main() -> None:
                        "without_bc_refit_vs_bc": round((alice - bc_refit) / bc, 2),
                        "gated_seeds": int(fits.pop("gated seeds", 0)),
                        "fits_vs_bc": {k: round(v / bc, 2) for k, v in sorted(fits.items())}}
+        for v in variants:
+            cpu = cell_cpu(preset, "alice", fits, v)
+            out[preset].setdefault("variants", []).append(
+                {"params": v, "alice_cpu_s": round(cpu, 2), "alice_vs_bc": round(cpu / bc, 2),
+                 "gated_seeds": int(fits.pop("gated seeds", 0))})
     out["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     if a.json:
         print(json.dumps(out))
@@ -126,6 +141,8 @@ def main() -> None:
               f"{r['without_bc_refit_vs_bc']:.2f}x without its BC refit; {r['gated_seeds']} of {len(SEEDS)} seeds gated")
         for k, v in r["fits_vs_bc"].items():
             print(f"    {k}: {v:.2f}x BC")
+        for v in r.get("variants", []):
+            print(f"  alice {json.dumps(v['params'])}: {v['alice_vs_bc']:.2f}x BC ({v['alice_cpu_s']:.1f} s CPU)")
     print(f"peak RSS {out['peak_rss_mb']} MB")
 
 

@@ -75,6 +75,21 @@ def test_a_step_exports_resumes_and_ships(checkout: Path, tmp_path: Path) -> Non
     assert all(r["suites"] == ["tiny"] for r in lines)  # shipped under the suite's name alone
 
 
+def test_a_step_keeps_the_resume_files_lines_and_appends_its_new_rows(checkout: Path, tmp_path: Path) -> None:
+    first = _ship(checkout, tmp_path / "data", "--minutes", "10")
+    assert first.returncode == 0, first.stderr[-2000:]
+    resume = checkout / "resume" / "tiny.rows.jsonl"
+    a, b = resume.read_text().splitlines(keepends=True)
+    # another session: one row kept, its labels in another order (as a part's row), the other to compute
+    b = json.dumps({**json.loads(b), "suites": ["tiny-part", "tiny"]}) + "\n"
+    resume.write_text(b)
+    second = _ship(checkout, tmp_path / "fresh-data", "--minutes", "10")
+    assert second.returncode == 0, second.stderr[-2000:]
+    lines = resume.read_text().splitlines(keepends=True)
+    assert len(lines) == 2 and lines[0] == b  # the old line as it was (not re-serialised), in its place
+    assert json.loads(lines[1])["key"] == json.loads(a)["key"]  # the step's row after it
+
+
 def test_bad_minutes_are_refused_before_any_work(checkout: Path, tmp_path: Path) -> None:
     out = _ship(checkout, tmp_path / "data", "--minutes", "0")
     assert out.returncode == 2 and "--minutes 0.0: must be > 0" in out.stdout

@@ -91,6 +91,35 @@ def _ship(resume: Path, target: Path, name: str) -> None:
     resume.unlink()
 
 
+def _keep_order(resume: Path, before: list[str]) -> None:
+    """Rewrite the fresh export ``resume`` so that every row the file held before the step keeps its
+    line as it was, in its old place, where the export has the same row with the same suite labels
+    (in any order); the other rows follow in export order. Between sessions the file's git diff is
+    then the step's rows alone. A row of the old file that the export no longer has (stale under
+    the installed code) is dropped."""
+    import json
+
+    from alice_il.utils import atomic_write_text
+
+    if not before or not resume.exists():
+        return
+
+    def same(a: dict, b: dict) -> bool:
+        return a["row"] == b["row"] and sorted(a.get("suites", [])) == sorted(b.get("suites", []))
+
+    fresh = {}
+    for line in resume.read_text().splitlines(keepends=True):
+        if line.strip():
+            fresh[json.loads(line)["key"]] = line
+    kept = {}
+    for line in before:
+        old = json.loads(line)
+        new = fresh.get(old["key"])
+        if new is not None and same(old, json.loads(new)):
+            kept[old["key"]] = line
+    atomic_write_text(resume, "".join([*kept.values(), *(line for k, line in fresh.items() if k not in kept)]))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("suite", help="a built-in suite name (e.g. regimes, regimes-confirm, regimes-mujoco) or a .toml file")
@@ -115,6 +144,7 @@ def main() -> int:
         return 2
     resume = ROOT / "resume" / f"{name}.rows.jsonl"
     _fresh_fit_cache()
+    before = [line for line in resume.read_text().splitlines(keepends=True) if line.strip()] if resume.exists() else []
     if resume.exists():
         _run(["results", "--import", str(resume)])
     extra = ["--workers", str(a.workers)] if a.workers else []
@@ -124,6 +154,7 @@ def main() -> int:
     rc = _run(["bench", a.suite, "--quiet", *extra, *split, *last], timeout=a.minutes * 60)
     print(f"ship_rows: bench exited {rc} after {(time.monotonic() - t0) / 60:.1f} min", file=sys.stderr)
     _run(["results", "--suite", name, "--current", "--export", str(resume)])
+    _keep_order(resume, before)
     missing = _missing(a.suite, extra)
     print(f"ship_rows: {name}: {'unknown' if missing is None else missing} rows missing; resume file {resume}")
     if a.ship and missing == 0:
