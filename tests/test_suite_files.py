@@ -24,6 +24,8 @@ PINNED = {
     "regimes-confirm": (66, "0559a4d7cf2353dc"),
     "regimes-mujoco": (94, "9f07405e6163fca4"),
     "alice-calibrate-4": (10, "c0bf4aa5700744c6"),
+    "alice-cost-confirm": (14, "57b94f81a10fe840"),
+    "alice-cost-tradeoff": (35, "8c720bd95642c0c9"),
     "alice-confirm": (36, "a647afc4d3749bbe"),
     "alice-confirm-3": (36, "3b83acf4f7dbf372"),
     "alice-confirm-4": (26, "69c7a3d2b3505759"),
