@@ -9,7 +9,9 @@ the store of ``$ALICE_IL_DATA``; run
 ``alice-il bench SUITE`` in its own process group until it finishes or MINUTES pass (then the group
 is stopped: the store keeps every job that finished, since bench commits each job's rows as it
 ends); export the suite's current rows (``results --suite SUITE --current``) back to the resume
-file; and print how many of the suite's cells × seeds are still missing (``bench --report-only``).
+file (its earlier lines kept as they were and where they were, the step's new rows after them, so
+that the file's diff between sessions is the step's rows); and print how many of the suite's
+cells × seeds are still missing (``bench --report-only``).
 Commit the resume file between sessions (resume/README.md). With ``--ship`` and nothing missing,
 the rows go to ``results/v<major.minor>/SUITE.jsonl`` and the resume file is removed; then run
 ``tools/gen_docs.py`` and ``make release-check``. Rows record the machine that made them
@@ -116,7 +118,7 @@ def _keep_order(resume: Path, before: list[str]) -> None:
         old = json.loads(line)
         new = fresh.get(old["key"])
         if new is not None and same(old, json.loads(new)):
-            kept[old["key"]] = line
+            kept[old["key"]] = line if line.endswith("\n") else line + "\n"
     atomic_write_text(resume, "".join([*kept.values(), *(line for k, line in fresh.items() if k not in kept)]))
 
 
