@@ -22,14 +22,10 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from alice_il import stats  # noqa: E402
+from alice_il.experiments.store import read_export  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "results" / "v0.1" / "regimes.jsonl"
-
-
-def _rows(path: Path) -> list[dict[str, Any]]:
-    with open(path) as f:
-        return [json.loads(line)["row"] for line in f if line.strip()]
 
 
 def _label(params: dict[str, Any]) -> str:
@@ -46,7 +42,7 @@ def main() -> None:
     score: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)  # (setting, preset) -> seed -> score
     base: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)   # (bc | dagger | dagger-ref, preset) -> ...
     for path in [a.shipped, *a.rows]:
-        for r in _rows(path):
+        for _, r, _ in read_export(path):  # each line's key and content hash checked
             if not lo <= r["seed"] < hi or r.get("demos") != 25:
                 continue
             p, s, v = r["preset"], r["seed"], r["normalized_score"]
@@ -59,7 +55,7 @@ def main() -> None:
     settings = sorted({k[0] for k in score}, key=lambda k: (k != "default", k))
     presets = sorted({k[1] for k in score if k[0] != "default"})
     if not presets:
-        sys.exit("table.py: no row of a cheaper setting in the given files (seeds %d-%d)" % (lo, hi - 1))
+        sys.exit(f"table.py: no row of a cheaper setting in the given files (seeds {lo}-{hi - 1})")
     print(f"seeds {lo}-{hi - 1}; normalised score (expert 1, random 0); diff: setting − default alice, paired over seeds")
     print("| setting | preset | n | score | diff vs default [95% CI] | gap closed [95% CI] |")
     print("|---|---|---|---|---|---|")
